@@ -1,0 +1,396 @@
+"""Stage buffers: where finished episodes go, and how heads draw their batches."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data.replay_buffers.samplers import RandomSampler
+
+__all__ = ["StageBuffers", "proportional_counts"]
+
+#: Rows per buffer when ``capacity=None``: the paper's learning budget (2M env
+#: steps). Storage is allocated with ``torch.empty``, so the OS only commits the
+#: pages that are actually written.
+DEFAULT_CAPACITY = 2_000_000
+
+
+def proportional_counts(sizes: list[int], n: int) -> list[int]:
+    """Splits ``n`` draws over pools in proportion to their sizes, summing exactly to ``n``.
+
+    Largest-remainder rounding; ties go to the earlier pool. Empty pools get 0.
+
+    Examples:
+        >>> proportional_counts([10, 30, 0], 8)
+        [2, 6, 0]
+        >>> proportional_counts([1, 1, 1], 4)
+        [2, 1, 1]
+    """
+    total = sum(sizes)
+    if total == 0:
+        return [0] * len(sizes)
+    exact = [n * s / total for s in sizes]
+    counts = [int(e) for e in exact]
+    order = sorted(range(len(sizes)), key=lambda j: (-(exact[j] - counts[j]), j))
+    for j in order[: n - sum(counts)]:
+        counts[j] += 1
+    return counts
+
+
+class StageBuffers:
+    """``K + 1`` buffers ``B_0 .. B_K`` of next observations, filled by episode routing.
+
+    When an episode ends (DRS_SPEC §4): if it reached stage ``K`` (success) the whole
+    trajectory goes to ``B_K``; otherwise, with ``m`` its highest stage and ``t*``
+    the *last* step at which stage ``m`` holds, steps ``0..t*`` go to ``B_m`` and
+    the tail is dropped. Head ``k`` draws its success states from ``B_{k+1..K}``
+    and its failure states from ``B_{0..k}``, each in proportion to the buffers'
+    sizes.
+
+    Routing is batched tensor code (no Python loop over envs or steps). Episodes
+    that span several :meth:`extend` calls are joined per env; unfinished tails
+    wait in a pending area until their episode ends.
+
+    Each buffer is a torchrl :class:`~torchrl.data.ReplayBuffer` over a
+    :class:`~torchrl.data.LazyTensorStorage` (uniform sampling with replacement).
+    torchrl has no trajectory-routing buffer, hence this class.
+
+    Args:
+        n_stages (int): ``K``.
+        capacity (int, optional): rows per buffer; ``None`` means
+            :data:`DEFAULT_CAPACITY` (the oldest rows are overwritten beyond it).
+        device (str or torch.device): where the rows are stored. Defaults to ``"cpu"``.
+        observation_key (NestedKey): the observation under ``"next"``. Defaults to
+            ``"observation"``.
+        stage_key (NestedKey): the stage under ``"next"``. Defaults to ``"stage"``.
+        done_key (NestedKey): the done flag under ``"next"``. Defaults to ``"done"``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> buffers = StageBuffers(n_stages=2)
+        >>> # one env, one episode of 4 steps: stages 0, 1, 0, 0 then done
+        >>> td = TensorDict(next=TensorDict(
+        ...     observation=torch.arange(4.0).unsqueeze(-1),
+        ...     stage=torch.tensor([[0], [1], [0], [0]]),
+        ...     done=torch.tensor([[False], [False], [False], [True]])), batch_size=[4])
+        >>> buffers.extend(td)  # highest stage of each finished episode
+        tensor([1])
+        >>> buffers.sizes  # steps 0..1 went to B_1, the tail was dropped
+        [0, 2, 0]
+        >>> buffers.sample_failure(1, 3)["observation"].shape
+        torch.Size([3, 1])
+    """
+
+    def __init__(
+        self,
+        n_stages: int,
+        capacity: int | None = None,
+        device: str | torch.device = "cpu",
+        *,
+        observation_key: NestedKey = "observation",
+        stage_key: NestedKey = "stage",
+        done_key: NestedKey = "done",
+    ) -> None:
+        if n_stages < 1:
+            raise ValueError(f"StageBuffers: n_stages must be >= 1, got {n_stages}.")
+        if capacity is not None and capacity < 1:
+            raise ValueError(f"StageBuffers: capacity must be >= 1 or None, got {capacity}.")
+        self.n_stages = n_stages
+        self.capacity = DEFAULT_CAPACITY if capacity is None else capacity
+        self.device = torch.device(device)
+        self.observation_key = observation_key
+        self.stage_key = stage_key
+        self.done_key = done_key
+        self._buffers = [self._make_buffer() for _ in range(n_stages + 1)]
+        self._obs_dim: int | None = None
+        self._n_envs: int | None = None
+        self._episode_base: torch.Tensor | None = None  # [N] episodes started per env
+        self._time = 0
+        self._pending: dict[str, torch.Tensor] | None = None
+
+    def _make_buffer(self) -> ReplayBuffer:
+        return ReplayBuffer(
+            storage=LazyTensorStorage(self.capacity, device=self.device),
+            sampler=RandomSampler(),
+        )
+
+    # ------------------------------------------------------------------ sizes
+    @property
+    def sizes(self) -> list[int]:
+        """Rows in ``B_0 .. B_K``."""
+        return [len(b) for b in self._buffers]
+
+    @property
+    def n_pending(self) -> int:
+        """Rows of unfinished episodes waiting for their end."""
+        return 0 if self._pending is None else int(self._pending["stage"].shape[0])
+
+    def __len__(self) -> int:
+        return sum(self.sizes)
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(n_stages={self.n_stages}, sizes={self.sizes}, pending={self.n_pending})"
+
+    # ---------------------------------------------------------------- writing
+    def _put(self, j: int, obs: torch.Tensor) -> None:
+        if obs.shape[0] == 0:
+            return
+        if self._obs_dim is None:
+            self._obs_dim = int(obs.shape[-1])
+        elif obs.shape[-1] != self._obs_dim:
+            raise ValueError(
+                f"StageBuffers: observations have {obs.shape[-1]} features, earlier ones "
+                f"had {self._obs_dim}. One StageBuffers holds one observation layout."
+            )
+        obs = obs.to(self.device)
+        self._buffers[j].extend(TensorDict(observation=obs, batch_size=obs.shape[:1]))
+
+    def add_demos(self, td: TensorDictBase) -> int:
+        """Puts demonstrations' ``("next", observation_key)`` rows into the top buffer ``B_K``.
+
+        Returns:
+            the number of rows added.
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> buffers = StageBuffers(n_stages=1)
+            >>> buffers.add_demos(TensorDict(next=TensorDict(observation=torch.zeros(5, 3)), batch_size=[5]))
+            5
+            >>> buffers.sizes
+            [0, 5]
+        """
+        obs = td.get(("next", self.observation_key), None)
+        if obs is None:
+            raise KeyError(
+                f"StageBuffers.add_demos: demos need ('next', {self.observation_key!r}); "
+                f"got keys {sorted(map(str, td.keys(True, True)))}."
+            )
+        obs = obs.reshape(-1, obs.shape[-1])
+        self._put(self.n_stages, obs)
+        return int(obs.shape[0])
+
+    def extend(self, td: TensorDictBase) -> torch.Tensor:
+        """Routes every episode that ends in ``td``; keeps unfinished tails for later.
+
+        Args:
+            td (TensorDictBase): collector output of batch shape ``[T]`` (one env) or
+                ``[num_envs, T]``, with ``("next", observation_key)``,
+                ``("next", stage_key)`` and ``("next", done_key)``. Successive calls
+                must keep the same env layout.
+
+        Returns:
+            the highest stage of each episode that finished in this call (int64
+            ``[n_finished]``), e.g. to feed a :class:`~torchrl_drs.HeadEarlyStop`.
+        """
+        if td.ndim == 1:
+            td = td.unsqueeze(0)
+        if td.ndim != 2:
+            raise ValueError(
+                f"StageBuffers.extend: expected batch shape [T] or [num_envs, T], got "
+                f"{tuple(td.batch_size)}. Flatten extra dims into num_envs first."
+            )
+        n_envs, horizon = td.batch_size
+        keys = {"observation": self.observation_key, "stage": self.stage_key, "done": self.done_key}
+        vals = {}
+        for name, key in keys.items():
+            v = td.get(("next", key), None)
+            if v is None:
+                raise KeyError(
+                    f"StageBuffers.extend: ('next', {key!r}) is missing; expected collector "
+                    f"output with ('next', {self.observation_key!r}), ('next', {self.stage_key!r}), "
+                    f"('next', {self.done_key!r})."
+                )
+            vals[name] = v
+        if self._n_envs is None:
+            self._n_envs = n_envs
+            self._episode_base = torch.zeros(n_envs, dtype=torch.long)
+        elif n_envs != self._n_envs:
+            raise ValueError(
+                f"StageBuffers.extend: got {n_envs} envs, earlier calls had {self._n_envs}. "
+                "Use one StageBuffers per env layout (batch [num_envs, T])."
+            )
+        obs = vals["observation"].reshape(n_envs, horizon, -1)
+        stage = vals["stage"].reshape(n_envs, horizon).long().cpu()
+        done = vals["done"].reshape(n_envs, horizon).bool().cpu()
+        if stage.numel() and (int(stage.min()) < 0 or int(stage.max()) > self.n_stages):
+            raise ValueError(
+                f"StageBuffers.extend: stage values must be in 0..{self.n_stages}, got "
+                f"[{int(stage.min())}, {int(stage.max())}]."
+            )
+
+        # Episode id of every step: a per-env counter of episodes already started
+        # plus the number of dones strictly before the step; unique across envs.
+        done_l = done.long()
+        episode = self._episode_base[:, None] + done_l.cumsum(1) - done_l
+        self._episode_base = self._episode_base + done_l.sum(1)
+        episode = episode * n_envs + torch.arange(n_envs)[:, None]
+        time = (self._time + torch.arange(horizon)).expand(n_envs, horizon)
+        self._time += horizon
+
+        rows = {
+            "observation": obs.reshape(n_envs * horizon, -1).to(self.device),
+            "stage": stage.reshape(-1),
+            "episode": episode.reshape(-1),
+            "time": time.reshape(-1),
+        }
+        if self._pending is not None:
+            rows = {k: torch.cat([self._pending[k], v]) for k, v in rows.items()}
+        finished_ids = episode[done]
+        finished = torch.isin(rows["episode"], finished_ids)
+        self._pending = {k: v[~finished] for k, v in rows.items()}
+        if not bool(finished.any()):
+            return torch.zeros(0, dtype=torch.long)
+
+        ep_obs = rows["observation"][finished]
+        ep_stage = rows["stage"][finished]
+        ep_time = rows["time"][finished]
+        ids, inverse = torch.unique(rows["episode"][finished], return_inverse=True)
+        n_ep = ids.shape[0]
+        highest = torch.zeros(n_ep, dtype=torch.long).scatter_reduce(
+            0, inverse, ep_stage, reduce="amax", include_self=False
+        )
+        m = highest[inverse]
+        at_top = torch.where(ep_stage == m, ep_time, torch.full_like(ep_time, -1))
+        t_star = torch.full((n_ep,), -1, dtype=torch.long).scatter_reduce(
+            0, inverse, at_top, reduce="amax", include_self=True
+        )
+        keep = (m == self.n_stages) | (ep_time <= t_star[inverse])
+        for j in range(self.n_stages + 1):
+            self._put(j, ep_obs[keep & (m == j)])
+        return highest
+
+    # --------------------------------------------------------------- sampling
+    def _sample_pools(self, pools: range, n: int, what: str, k: int) -> TensorDict:
+        sizes = [len(self._buffers[j]) for j in pools]
+        if sum(sizes) == 0:
+            raise RuntimeError(
+                f"StageBuffers: no {what} data for head {k} yet (buffers "
+                f"{list(pools)} are empty). Add demos or collect more episodes; "
+                "DiscriminatorLoss skips such heads when fed by StageBuffers.sample."
+            )
+        parts = [
+            self._buffers[j].sample(batch_size=c)
+            for j, c in zip(pools, proportional_counts(sizes, n), strict=True)
+            if c > 0
+        ]
+        return torch.cat(parts) if len(parts) > 1 else parts[0]
+
+    def _check_head(self, k: int) -> None:
+        if not 0 <= k < self.n_stages:
+            raise IndexError(f"StageBuffers: head index must be in 0..{self.n_stages - 1}, got {k}.")
+
+    def sample_success(self, k: int, n: int) -> TensorDict:
+        """Exactly ``n`` success states for head ``k``, from ``B_{k+1..K}`` by size.
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> buffers = StageBuffers(n_stages=1)
+            >>> _ = buffers.add_demos(TensorDict(next=TensorDict(observation=torch.ones(3, 2)), batch_size=[3]))
+            >>> buffers.sample_success(0, 5)["observation"].shape
+            torch.Size([5, 2])
+        """
+        self._check_head(k)
+        return self._sample_pools(range(k + 1, self.n_stages + 1), n, "success", k)
+
+    def sample_failure(self, k: int, n: int) -> TensorDict:
+        """Exactly ``n`` failure states for head ``k``, from ``B_{0..k}`` by size."""
+        self._check_head(k)
+        return self._sample_pools(range(0, k + 1), n, "failure", k)
+
+    def has_data(self) -> torch.Tensor:
+        """Bool ``[K]``: head ``k`` has both success and failure states.
+
+        Examples:
+            >>> StageBuffers(n_stages=2).has_data()
+            tensor([False, False])
+        """
+        sizes = self.sizes
+        return torch.tensor(
+            [sum(sizes[k + 1 :]) > 0 and sum(sizes[: k + 1]) > 0 for k in range(self.n_stages)]
+        )
+
+    def sample(self, n: int) -> TensorDict:
+        """A :class:`~torchrl_drs.DiscriminatorLoss` batch: ``n`` success and failure states per head.
+
+        Returns:
+            TensorDict of batch size ``[K, n]`` with ``("success", "observation")``,
+            ``("failure", "observation")`` and ``"has_data"``; a head without data gets
+            zero rows and ``has_data=False``.
+        """
+        if self._obs_dim is None:
+            raise RuntimeError("StageBuffers.sample: all buffers are empty; nothing to sample.")
+        has = self.has_data()
+        zeros = torch.zeros(n, self._obs_dim, device=self.device)
+        succ, fail = [], []
+        for k in range(self.n_stages):
+            ok = bool(has[k])
+            succ.append(self.sample_success(k, n)["observation"] if ok else zeros)
+            fail.append(self.sample_failure(k, n)["observation"] if ok else zeros)
+        batch = [self.n_stages, n]
+        return TensorDict(
+            success=TensorDict(observation=torch.stack(succ), batch_size=batch),
+            failure=TensorDict(observation=torch.stack(fail), batch_size=batch),
+            has_data=has.to(self.device).unsqueeze(-1).expand(*batch),
+            batch_size=batch,
+            device=self.device,
+        )
+
+    # ------------------------------------------------------------ persistence
+    def state_dict(self) -> dict[str, Any]:
+        """Everything needed to continue: rows, write cursors, pending tails, counters.
+
+        Plain tensors and ints only, so it round-trips through
+        ``torch.save`` / ``torch.load(weights_only=True)``.
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> a = StageBuffers(n_stages=1)
+            >>> _ = a.add_demos(TensorDict(next=TensorDict(observation=torch.ones(3, 2)), batch_size=[3]))
+            >>> b = StageBuffers(n_stages=1)
+            >>> b.load_state_dict(a.state_dict())
+            >>> b.sizes
+            [0, 3]
+        """
+        rows = []
+        cursors = []
+        for b in self._buffers:
+            n = len(b)
+            rows.append(b.storage[:n]["observation"].clone() if n else torch.zeros(0))
+            cursors.append(int(getattr(b._writer, "_cursor", n)))
+        return {
+            "n_stages": self.n_stages,
+            "capacity": self.capacity,
+            "rows": rows,
+            "cursors": cursors,
+            "obs_dim": self._obs_dim,
+            "n_envs": self._n_envs,
+            "episode_base": self._episode_base,
+            "time": self._time,
+            "pending": self._pending,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restores what :meth:`state_dict` saved (into a StageBuffers with the same ``n_stages``)."""
+        if state.get("n_stages") != self.n_stages:
+            raise ValueError(
+                f"StageBuffers.load_state_dict: saved n_stages={state.get('n_stages')}, "
+                f"this StageBuffers has n_stages={self.n_stages}."
+            )
+        self.capacity = int(state["capacity"])
+        self._buffers = [self._make_buffer() for _ in range(self.n_stages + 1)]
+        self._obs_dim = state["obs_dim"]
+        for buf, rows, cursor in zip(self._buffers, state["rows"], state["cursors"], strict=True):
+            if rows.shape[0]:
+                buf.extend(TensorDict(observation=rows.to(self.device), batch_size=rows.shape[:1]))
+                buf._writer._cursor = cursor % self.capacity
+        self._n_envs = state["n_envs"]
+        self._episode_base = state["episode_base"]
+        self._time = int(state["time"])
+        self._pending = state["pending"]

@@ -1,0 +1,129 @@
+"""The loss that trains the DrS discriminator heads."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+from tensordict import TensorDict, TensorDictBase
+from tensordict.utils import NestedKey
+from torchrl.objectives import LossModule
+
+from torchrl_drs.modules import StageDiscriminator
+
+__all__ = ["DiscriminatorLoss"]
+
+
+class DiscriminatorLoss(LossModule):
+    """Per-head binary cross-entropy of the DrS discriminator (DRS_SPEC §3).
+
+    Head ``k`` learns to tell "success for stage k" next states (label 1) from
+    "failure for stage k" next states (label 0). All heads are computed in one
+    batched pass, each on its own batch.
+
+    Input layout (what :meth:`~torchrl_drs.StageBuffers.sample` returns): a
+    TensorDict of batch size ``[K, N]`` with
+
+    - ``("success", "observation")``: ``[K, N, obs_dim]``, row ``k`` = success states of head ``k``;
+    - ``("failure", "observation")``: ``[K, N, obs_dim]``, failure states of head ``k``;
+    - ``"has_data"`` (optional): bool ``[K, N]`` (or ``[K]``); ``False`` for a head with no
+      success or no failure data yet, whose rows are padding.
+
+    A head is *active* when it has data and is not ``done`` (head early stop).
+    Inactive heads contribute nothing and are reported. While gradients are
+    enabled, the loss marks the active heads ``trained`` on the discriminator (the
+    caller steps the optimizer right after), so the reward starts using them.
+
+    Output entries: ``loss_discriminator`` (sum of the active heads' losses),
+    ``loss_per_head`` ``[K]`` (0 where inactive), ``accuracy_per_head`` ``[K]``
+    (NaN where inactive), ``active_heads``, ``skipped_no_data``, ``skipped_done``
+    (bool ``[K]``).
+
+    Args:
+        discriminator (StageDiscriminator): the heads to train.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> disc = StageDiscriminator(obs_dim=2, n_stages=2)
+        >>> loss = DiscriminatorLoss(disc)
+        >>> batch = TensorDict(
+        ...     success=TensorDict(observation=torch.ones(2, 8, 2), batch_size=[2, 8]),
+        ...     failure=TensorDict(observation=-torch.ones(2, 8, 2), batch_size=[2, 8]),
+        ...     has_data=torch.tensor([True, False]).unsqueeze(-1).expand(2, 8),
+        ...     batch_size=[2, 8],
+        ... )
+        >>> out = loss(batch)
+        >>> out["loss_discriminator"].backward()
+        >>> out["skipped_no_data"], disc.trained
+        (tensor([False,  True]), tensor([ True, False]))
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Maintains default values for all configurable tensordict keys.
+
+        Attributes:
+            success_observation (NestedKey): success states per head.
+                Defaults to ``("success", "observation")``.
+            failure_observation (NestedKey): failure states per head.
+                Defaults to ``("failure", "observation")``.
+            has_data (NestedKey): per-head data mask. Defaults to ``"has_data"``.
+        """
+
+        success_observation: NestedKey = ("success", "observation")
+        failure_observation: NestedKey = ("failure", "observation")
+        has_data: NestedKey = "has_data"
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    out_keys = ["loss_discriminator"]
+
+    def __init__(self, discriminator: StageDiscriminator) -> None:
+        super().__init__()
+        self.discriminator = discriminator
+
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        pass
+
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        disc = self.discriminator
+        n = disc.n_stages
+        success = tensordict.get(self.tensor_keys.success_observation)
+        failure = tensordict.get(self.tensor_keys.failure_observation)
+        for name, x in (("success", success), ("failure", failure)):
+            if x.ndim != 3 or x.shape[0] != n:
+                raise ValueError(
+                    f"DiscriminatorLoss: {name} observations must be [K={n}, N, obs_dim], "
+                    f"got {tuple(x.shape)}. Use StageBuffers.sample(n) to build the batch."
+                )
+        has_data = tensordict.get(self.tensor_keys.has_data, None)
+        if has_data is None:
+            has_data = torch.ones(n, dtype=torch.bool, device=success.device)
+        elif has_data.ndim == 2:
+            has_data = has_data.any(-1)
+        has_data = has_data.to(disc.done.device)
+        active = has_data & ~disc.done
+
+        logits_s = disc.logits_per_head(success)
+        logits_f = disc.logits_per_head(failure)
+        # BCE with logits over the concatenated success (1) / failure (0) batch.
+        per_head = 0.5 * (F.softplus(-logits_s).mean(-1) + F.softplus(logits_f).mean(-1))
+        loss = (per_head * active).sum()
+        with torch.no_grad():
+            acc = 0.5 * ((logits_s > 0).float().mean(-1) + (logits_f < 0).float().mean(-1))
+            acc = torch.where(active, acc, torch.full_like(acc, float("nan")))
+        if torch.is_grad_enabled():
+            disc.trained |= active
+        return TensorDict(
+            {
+                "loss_discriminator": loss,
+                "loss_per_head": (per_head * active).detach(),
+                "accuracy_per_head": acc,
+                "active_heads": active,
+                "skipped_no_data": ~has_data,
+                "skipped_done": disc.done.clone(),
+            },
+            batch_size=[],
+        )
