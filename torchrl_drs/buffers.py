@@ -282,7 +282,9 @@ class StageBuffers:
 
     def _check_head(self, k: int) -> None:
         if not 0 <= k < self.n_stages:
-            raise IndexError(f"StageBuffers: head index must be in 0..{self.n_stages - 1}, got {k}.")
+            raise IndexError(
+                f"StageBuffers: head index must be in 0..{self.n_stages - 1}, got {k}."
+            )
 
     def sample_success(self, k: int, n: int) -> TensorDict:
         """Exactly ``n`` success states for head ``k``, from ``B_{k+1..K}`` by size.

@@ -69,7 +69,9 @@ def atomic_torch_save(obj: Any, path: str | os.PathLike) -> Path:
     return path
 
 
-def save_reward(path: str | os.PathLike, discriminator: StageDiscriminator, **metadata: Any) -> Path:
+def save_reward(
+    path: str | os.PathLike, discriminator: StageDiscriminator, **metadata: Any
+) -> Path:
     """Saves a learned reward: the heads, their masks and what they were trained on.
 
     ``obs_dim``, ``n_stages``, ``hidden`` and the package versions are always

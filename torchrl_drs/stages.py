@@ -194,8 +194,20 @@ class StageIndicatorTransform(Transform):
         dtype = spec.dtype if spec.dtype.is_floating_point else torch.float32
         new_spec: TensorSpec
         if isinstance(spec, Bounded):
-            low = torch.cat([spec.space.low.to(dtype), spec.space.low.new_zeros(spec.shape[:-1] + (extra,)).to(dtype)], -1)
-            high = torch.cat([spec.space.high.to(dtype), spec.space.high.new_ones(spec.shape[:-1] + (extra,)).to(dtype)], -1)
+            low = torch.cat(
+                [
+                    spec.space.low.to(dtype),
+                    spec.space.low.new_zeros(spec.shape[:-1] + (extra,)).to(dtype),
+                ],
+                -1,
+            )
+            high = torch.cat(
+                [
+                    spec.space.high.to(dtype),
+                    spec.space.high.new_ones(spec.shape[:-1] + (extra,)).to(dtype),
+                ],
+                -1,
+            )
             new_spec = Bounded(low=low, high=high, shape=shape, dtype=dtype, device=spec.device)
         else:
             new_spec = Unbounded(shape=shape, dtype=dtype, device=spec.device)
