@@ -264,6 +264,16 @@ class StageBuffers:
             self._put(j, ep_obs[keep & (m == j)])
         return highest
 
+    def drop_pending(self) -> int:
+        """Forgets the rows of unfinished episodes (e.g. after a resume, when the envs restart).
+
+        Returns:
+            the number of rows dropped.
+        """
+        n = self.n_pending
+        self._pending = None
+        return n
+
     # --------------------------------------------------------------- sampling
     def _sample_pools(self, pools: range, n: int, what: str, k: int) -> TensorDict:
         sizes = [len(self._buffers[j]) for j in pools]

@@ -1,0 +1,1 @@
+"""Hydra configs of torchrl-drs, installed with the package as ``torchrl_drs.conf``."""

@@ -1,0 +1,18 @@
+# drs-learn: learn a reward on a family's training tasks while SAC trains there.
+defaults:
+  - base
+  - task: pick_cube
+  - algo: sac
+  - reward: drs
+  - logger: csv
+  - _self_
+
+phase: learn
+total_steps: 2000000
+
+hydra:
+  run:
+    dir: outputs/learn/${task.name}/${reward.name}/seed${seed}/${now:%Y-%m-%d_%H-%M-%S}
+  sweep:
+    dir: multirun/learn/${now:%Y-%m-%d_%H-%M-%S}
+    subdir: ${task.name}-${reward.name}-seed${seed}

@@ -1,0 +1,2 @@
+# metrics.csv in the run directory (always written).
+backend: csv

@@ -1,0 +1,2 @@
+# metrics.csv + TensorBoard event files in the run directory.
+backend: tensorboard

@@ -1,0 +1,4 @@
+# metrics.csv + Weights & Biases; `logger.mode=offline` works without network.
+backend: wandb
+mode: online
+project: torchrl-drs

@@ -1,0 +1,19 @@
+"""Learn a DrS reward on a task family's training tasks (the same app as ``drs-learn``).
+
+python recipes/learn_reward.py task=pick_cube total_steps=200000
+python recipes/learn_reward.py -m seed=0,1,2
+"""
+
+import hydra
+from omegaconf import DictConfig
+
+from torchrl_drs.cli import run
+
+
+@hydra.main(version_base=None, config_path="../conf", config_name="learn")
+def main(cfg: DictConfig) -> float:
+    return run(cfg)
+
+
+if __name__ == "__main__":
+    main()

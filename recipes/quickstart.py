@@ -1,0 +1,219 @@
+"""Quickstart: the DrS components end to end on real ManiSkill3 PickCube-v1, on a CPU.
+
+What it does, top to bottom:
+
+1. A batched ManiSkill3 ``PickCube-v1`` env (``pd_ee_delta_pos``) with the
+   3-stage indicators of the pick-and-place family appended: grasped, placed,
+   success.
+2. A noisy scripted policy (privileged state: it reads tcp->cube and cube->goal
+   from the observation; each env gets its own noise level) so that episodes end
+   at every stage: some fail before grasping, some drop the cube, some succeed.
+3. A torchrl ``Collector``; every batch goes into ``StageBuffers``, which routes
+   finished episodes by their highest stage; ``HeadEarlyStop`` watches the reach
+   rates; ``DiscriminatorLoss`` trains the heads on 1024 + 1024 states per head.
+4. The learned reward per stage on the collected states (bands strictly ordered,
+   exactly -1 at success), a saved reward artifact, re-loaded and checked against
+   the env, and the reward recomputed at sample time from a replay buffer.
+
+Run ``bash scripts/main.sh`` (or ``.venv/bin/python recipes/quickstart.py --help``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModule
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.envs import TransformedEnv
+
+from torchrl_drs import (
+    DiscriminatorLoss,
+    HeadEarlyStop,
+    StageBuffers,
+    StageDiscriminator,
+    StageIndicatorTransform,
+    StageRewardTransform,
+    check_compatible,
+    load_reward,
+    save_reward,
+    stage_reward,
+)
+from torchrl_drs.envs import ManiSkillEnv
+
+# PickCube-v1 state observation layout (ManiSkill 3.0.1): qpos 9, qvel 9,
+# is_grasped 1 (index 18), tcp_pose 7, goal_pos 3, obj_pose 7, tcp_to_obj 3
+# (36:39), obj_to_goal 3 (39:42); our two stage indicators follow (42:44).
+GRASPED, TCP_TO_OBJ, OBJ_TO_GOAL = 18, slice(36, 39), slice(39, 42)
+INDICATORS = {"grasped": "is_grasped", "placed": "is_obj_placed"}
+
+
+class NoisyPickPolicy(torch.nn.Module):
+    """Scripted pick-and-place on privileged state, plus per-env Gaussian action noise."""
+
+    def __init__(self, noise: torch.Tensor, seed: int = 0) -> None:
+        super().__init__()
+        self.register_buffer("noise", noise)
+        self.gen = torch.Generator().manual_seed(seed)
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        to_obj, to_goal = obs[..., TCP_TO_OBJ], obs[..., OBJ_TO_GOAL]
+        grasped = obs[..., GRASPED] > 0.5
+        xy = to_obj[..., :2].norm(dim=-1)
+        approach = to_obj.clone()
+        approach[..., 2] += torch.where(xy > 0.01, 0.05, 0.0)  # hover until aligned
+        move = torch.where(grasped.unsqueeze(-1), to_goal, approach)
+        close = grasped | ((xy < 0.01) & (to_obj[..., 2].abs() < 0.01))
+        action = torch.cat(
+            [(8 * move).clamp(-1, 1), torch.where(close, -1.0, 1.0).unsqueeze(-1)], -1
+        )
+        noise = torch.randn(action.shape, generator=self.gen) * self.noise.unsqueeze(-1)
+        return (action + noise).clamp(-1, 1)
+
+
+def rates(highest: torch.Tensor, n_stages: int) -> str:
+    if highest.numel() == 0:
+        return "no finished episode"
+    reach = [(highest >= k).float().mean().item() for k in range(1, n_stages + 1)]
+    return " ".join(
+        f"{name}={r:.2f}" for name, r in zip([*INDICATORS, "success"], reach, strict=True)
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--num-envs", type=int, default=4)
+    parser.add_argument("--batches", type=int, default=8, help="collector batches")
+    parser.add_argument("--horizon", type=int, default=50, help="episode time limit (steps)")
+    parser.add_argument("--disc-steps", type=int, default=40, help="discriminator steps per batch")
+    parser.add_argument("--disc-batch", type=int, default=1024, help="states per head and side")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--out", type=Path, default=Path("outputs/quickstart"))
+    args = parser.parse_args(argv)
+    torch.manual_seed(args.seed)
+    t_start = time.perf_counter()
+
+    print(
+        f"[1/4] ManiSkill3 PickCube-v1 x {args.num_envs} envs (CPU sim), stage indicators {list(INDICATORS)} + success"
+    )
+    base = ManiSkillEnv(
+        "PickCube-v1",
+        num_envs=args.num_envs,
+        control_mode="pd_ee_delta_pos",
+        seed=args.seed,
+        max_episode_steps=args.horizon,
+    )
+    stages = StageIndicatorTransform(INDICATORS)
+    env = TransformedEnv(base, stages)
+    n_stages = stages.n_stages
+    obs_dim = env.observation_spec["observation"].shape[-1]
+
+    noise = torch.linspace(0.0, 1.5, args.num_envs)
+    policy = TensorDictModule(
+        NoisyPickPolicy(noise, args.seed), in_keys=["observation"], out_keys=["action"]
+    )
+    print(
+        f"[2/4] noisy scripted policy, action noise std per env: {[round(x, 2) for x in noise.tolist()]}"
+    )
+
+    disc = StageDiscriminator(obs_dim, n_stages)
+    loss_fn = DiscriminatorLoss(disc)
+    optim = torch.optim.Adam(disc.parameters(), lr=3e-4 * 10)  # 10x the paper's lr: few steps here
+    buffers = StageBuffers(n_stages)
+    early_stop = HeadEarlyStop(n_stages, min_episodes=4)
+    frames = args.num_envs * args.horizon
+    collector = Collector(
+        env,
+        policy,
+        frames_per_batch=frames,
+        total_frames=frames * args.batches,
+        auto_register_policy_transforms=False,
+    )
+    print(
+        f"[3/4] collecting {frames * args.batches} env steps in {args.batches} batches; "
+        f"{args.disc_steps} discriminator steps per batch"
+    )
+    all_highest = []
+    last_batch: TensorDictBase | None = None
+    t0 = time.perf_counter()
+    for i, batch in enumerate(collector):
+        highest = buffers.extend(batch)
+        all_highest.append(highest)
+        early_stop.update(highest)
+        early_stop.end_window()
+        early_stop.apply(disc)
+        out = None
+        for _ in range(args.disc_steps):
+            if not buffers.has_data().any():
+                break
+            out = loss_fn(buffers.sample(args.disc_batch))
+            optim.zero_grad()
+            out["loss_discriminator"].backward()
+            optim.step()
+        acc = (
+            "-"
+            if out is None
+            else " ".join(
+                "skip" if not a else f"{v:.2f}"
+                for v, a in zip(
+                    out["accuracy_per_head"].tolist(), out["active_heads"].tolist(), strict=True
+                )
+            )
+        )
+        print(
+            f"  batch {i + 1}: {highest.numel()} episodes ended ({rates(highest, n_stages)}); "
+            f"buffers B_0..B_{n_stages} = {buffers.sizes}; head accuracy [{acc}]; done heads {disc.done.tolist()}"
+        )
+        last_batch = batch
+    collector.shutdown()
+    env_time = time.perf_counter() - t0
+    print(
+        f"  {frames * args.batches} env steps + discriminator training in {env_time:.1f} s; "
+        f"all episodes: {rates(torch.cat(all_highest), n_stages)}"
+    )
+
+    print("[4/4] the learned reward")
+    assert last_batch is not None
+    obs, stage = last_batch["next", "observation"], last_batch["next", "stage"]
+    reward = stage_reward(disc, obs, stage).squeeze(-1)
+    print("  stage  states  reward min / mean / max")
+    prev_max = None
+    for k in range(n_stages + 1):
+        r = reward[stage.squeeze(-1) == k]
+        if r.numel():
+            print(f"  {k:5d}  {r.numel():6d}  {r.min():+.4f} / {r.mean():+.4f} / {r.max():+.4f}")
+            if prev_max is not None and not r.min() > prev_max:
+                raise RuntimeError("stage bands overlap: this is a bug")
+            prev_max = r.max()
+    args.out.mkdir(parents=True, exist_ok=True)
+    path = save_reward(
+        args.out / "reward.pt",
+        disc,
+        indicator_names=list(INDICATORS),
+        task_family="pick_cube",
+        formulation="drs",
+    )
+    disc2, meta = load_reward(path)
+    check_compatible(meta, env)
+    print(
+        f"  saved {path} (K={meta['n_stages']}, obs_dim={meta['obs_dim']}, indicators {meta['indicator_names']}); "
+        "re-loaded and checked against the env: compatible"
+    )
+    rb = ReplayBuffer(storage=LazyTensorStorage(frames), batch_size=256)
+    rb.append_transform(StageRewardTransform(disc2.mark_all_trained()))
+    rb.extend(last_batch.reshape(-1))
+    sample = rb.sample()
+    print(
+        f"  replay buffer with StageRewardTransform: sampled 256 transitions, reward range "
+        f"[{sample['next', 'reward'].min():+.4f}, {sample['next', 'reward'].max():+.4f}] "
+        f"(env's own sparse reward is replaced at sample time)"
+    )
+    print(f"done in {time.perf_counter() - t_start:.1f} s")
+
+
+if __name__ == "__main__":
+    main()
