@@ -184,3 +184,26 @@ def test_reuse_without_checkpoint_and_unknown_group(tmp_path):
         validate_config(cfg)
     proc = run("drs-learn", "task=nope", f"hydra.run.dir={tmp_path}", check=False)
     assert proc.returncode != 0 and "nope" in proc.stderr and "task" in proc.stderr
+
+
+def test_multirun_sweep_over_baseline_rewards(tmp_path):
+    rewards = ["sparse", "dense", "semi_sparse", "stage_offset"]
+    run(
+        "drs-reuse",
+        "-m",
+        f"reward={','.join(rewards)}",
+        *[a for a in TINY if not a.startswith("reward.")],
+        "total_steps=64",
+        "algo.learning_starts=32",
+        "log_every=32",
+        "eval.episodes=0",
+        f"hydra.sweep.dir={tmp_path}",
+    )
+    for name in rewards:
+        rows = read_metrics(tmp_path / f"pick_cube-{name}-seed0")
+        sampled = [float(r["train/sampled_reward"]) for r in rows if r.get("train/sampled_reward")]
+        assert sampled, name
+        if name == "stage_offset":
+            assert all(-2 <= x <= -1 for x in sampled)
+        else:  # sparse and dense in [0, 1] (normalized_dense); semi-sparse = stage >= 0
+            assert all(x >= 0 for x in sampled)

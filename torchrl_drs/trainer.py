@@ -40,7 +40,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.envs import EnvBase, TransformedEnv
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from torchrl_drs.agents import SACAgent
+from torchrl_drs.agents import make_agent
 from torchrl_drs.buffers import StageBuffers
 from torchrl_drs.checkpoint import check_compatible, load_reward, save_reward
 from torchrl_drs.early_stop import HeadEarlyStop
@@ -426,19 +426,9 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
                 f"[drs] reusing reward {rcfg.checkpoint} (task family {meta.get('task_family')!r}, K={meta['n_stages']}), frozen"
             )
         else:
-            disc = StageDiscriminator(obs_dim, n_stages, hidden=rcfg.disc.hidden).to(device)
-    agent = SACAgent(
-        obs_dim,
-        env.action_spec_unbatched,
-        hidden=algo.hidden,
-        depth=algo.depth,
-        gamma=algo.gamma,
-        tau=algo.tau,
-        lr=algo.lr,
-        log_std_min=algo.log_std_min,
-        log_std_max=algo.log_std_max,
-        device=device,
-    )
+            hidden = (rcfg.get("disc") or {}).get("hidden", 32)  # unused by fixed formulations
+            disc = StageDiscriminator(obs_dim, n_stages, hidden=hidden).to(device)
+    agent = make_agent(algo, obs_dim, env.action_spec_unbatched, device=device)
     buffer_size = int(algo.get("buffer_size") or cfg.total_steps)
     rb = ReplayBuffer(
         storage=LazyTensorStorage(buffer_size, device=device), batch_size=algo.batch_size
@@ -544,6 +534,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
         for batch in collector if remaining > 0 else ():
             stop_on_nonfinite("observation ('next', 'observation')", batch["next", "observation"])
             state.step += batch.numel()
+            agent.set_env_steps(state.step)
             rb.extend(batch.reshape(-1))
             env_reward = batch["next", "reward"]
             tracker.update(batch, env_reward)
@@ -572,8 +563,9 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
                                 window.setdefault(f"disc/accuracy_head{k}", []).append(
                                     float(d["accuracy_per_head"][k])
                                 )
-                for key in ("loss_actor", "loss_qvalue", "alpha", "entropy"):
-                    window.setdefault(f"train/{key}", []).append(float(out[key]))
+                for key in ("loss", "loss_actor", "loss_qvalue", "alpha", "entropy", "epsilon"):
+                    if key in out.keys():
+                        window.setdefault(f"train/{key}", []).append(float(out[key]))
             collector.update_policy_weights_()
             bar.update(batch.numel())
 

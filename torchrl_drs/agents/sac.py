@@ -169,11 +169,9 @@ class SACAgent(nn.Module):
         self.target_updater.step()
         return out.detach()
 
-    def state_dict_all(self) -> dict[str, Any]:
-        """Networks (online and target), entropy coefficient and optimizer state."""
-        return {"loss": self.loss.state_dict(), "optimizer": self.optimizer.state_dict()}
+    def set_env_steps(self, steps: int) -> None:
+        """SAC has no step-based schedule (kept for the trainer's agent interface)."""
 
-    def load_state_dict_all(self, state: dict[str, Any]) -> None:
-        """Restores :meth:`state_dict_all`."""
-        self.loss.load_state_dict(state["loss"])
-        self.optimizer.load_state_dict(state["optimizer"])
+    def checkpoint_components(self) -> dict[str, Any]:
+        """What a run checkpoint must hold: networks (online and target), entropy coefficient, optimizers."""
+        return {"loss": self.loss, "optimizer": self.optimizer}
