@@ -412,7 +412,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
 
     env = make_env(cfg, algo.num_envs, seed=cfg.seed)
     obs_dim = env.observation_spec["observation"].shape[-1]
-    horizon = int(cfg.task.env.get("max_episode_steps") or cfg.task.get("horizon", 100))
+    horizon = int(cfg.task.get("horizon") or 100)
 
     # ---- reward
     disc: StageDiscriminator | None = None
@@ -428,7 +428,10 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
         else:
             hidden = (rcfg.get("disc") or {}).get("hidden", 32)  # unused by fixed formulations
             disc = StageDiscriminator(obs_dim, n_stages, hidden=hidden).to(device)
-    agent = make_agent(algo, obs_dim, env.action_spec_unbatched, device=device)
+    algo_kwargs = OmegaConf.to_container(algo, resolve=True)
+    if algo.get("eps_fraction") is not None and algo.get("eps_steps") is None:
+        algo_kwargs["eps_steps"] = max(1, int(algo.eps_fraction * cfg.total_steps))
+    agent = make_agent(algo_kwargs, obs_dim, env.action_spec_unbatched, device=device)
     buffer_size = int(algo.get("buffer_size") or cfg.total_steps)
     rb = ReplayBuffer(
         storage=LazyTensorStorage(buffer_size, device=device), batch_size=algo.batch_size

@@ -6,6 +6,7 @@ env:
   env_id: PickCube-v1
   control_mode: pd_ee_delta_pos
   max_episode_steps: 100     # the reference horizon
+horizon: ${.env.max_episode_steps}
 indicators:                  # stage order; each is an info key of the env
   grasped: is_grasped
   placed: is_obj_placed
