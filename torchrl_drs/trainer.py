@@ -641,7 +641,9 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
             )
             print(f"[drs] reward artifact: {path}")
     wall = time.perf_counter() - t_start
-    summary = f"[drs] done: {state.step} env steps, {wall:.0f} s wall"
+    summary = f"[drs] {'stopped by SIGTERM' if stop['flag'] else 'done'}: {state.step} env steps, {wall:.0f} s wall"
+    if stop["flag"]:
+        summary += f"; continue with the same hydra.run.dir and resume=true ({run_dir})"
     if "eval/success_rate" in final:
         summary += f", final eval success {final['eval/success_rate']:.2f} over {cfg.eval.episodes} episodes"
     print(summary)
