@@ -1,10 +1,12 @@
 #!/usr/bin/env bash
-# The README's main command: set up (idempotently), then run the main job.
-# Until the Hydra recipes land this is the quickstart: real ManiSkill3 PickCube-v1
-# on the CPU, stage indicators -> stage buffers -> discriminator training -> a saved,
-# re-loaded and checked reward artifact. Extra arguments go to the job (--help).
+# The README's main command: set up (idempotently), then run the main job: the
+# navigation experiment (paper appendix G.1) on the CPU: one-stage DrS reward
+# learning on map A, reuse on map B against the sparse reward and the stage-offset
+# control, 3 seeds each; prints the table and writes curves.png / reward_map.png.
+# About 30 min on 2 cores at the default budget. Extra arguments go to the job
+# (--help; e.g. `--seeds 1 --learn-steps 100000 --reuse-steps 100000` for a short look).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
-exec .venv/bin/python recipes/quickstart.py "$@"
+exec .venv/bin/python recipes/navigation_experiment.py "$@"

@@ -283,9 +283,11 @@ class StageBuffers:
                 f"{list(pools)} are empty). Add demos or collect more episodes; "
                 "DiscriminatorLoss skips such heads when fed by StageBuffers.sample."
             )
+        # Uniform rows with replacement, gathered from the storage directly: the same
+        # draw as ReplayBuffer.sample without its per-call sampler/collate overhead.
         parts = [
-            self._buffers[j].sample(batch_size=c)
-            for j, c in zip(pools, proportional_counts(sizes, n), strict=True)
+            self._buffers[j].storage[torch.randint(size, (c,), device=self.device)]
+            for j, c, size in zip(pools, proportional_counts(sizes, n), sizes, strict=True)
             if c > 0
         ]
         return torch.cat(parts) if len(parts) > 1 else parts[0]

@@ -1,0 +1,691 @@
+"""Cost of DrS reward learning: env-steps/s of the full DrS learning loop vs plain SAC, side by side.
+
+Part 1 (the ratio). ``torchrl_drs.trainer.train`` runs twice per repeat on real
+ManiSkill3 PickCube-v1 (CPU simulation), with the same env, budget, seed and SAC
+settings, once with ``reward=sparse`` (plain SAC on the env's sparse reward) and
+once with ``reward=drs`` in ``phase=learn`` (stage buffers filled every round, one
+discriminator step per SAC update, the DrS reward recomputed at sample time). The
+order alternates per repeat (drs sparse, sparse drs, ...) so that drift of this
+noisy machine hits both alike.
+
+What is measured: ``log_every`` is set to ``algo.train_every``, so the trainer logs
+one metrics row per training round. The script wraps ``MetricsCSV.log`` (in this
+process; the source is untouched) to stamp each row with ``time.perf_counter()``
+and ``time.process_time()``. From the row of the first round with updates (step >=
+``algo.learning_starts``) to the last row it computes the steady rate
+``(step_last - step_first) / (time_last - time_first)``: env steps/s of the rounds
+that collect *and* update, with env creation, the random-action warm-up and the
+final checkpoint / reward artifact all excluded (this equals what the csv's
+``time/env_steps_per_s`` column gives between those rows; without the hook the
+script falls back to the column). Nothing is subtracted. With the process CPU
+clock the same steps give env steps per CPU-second: everything here runs in one
+process (the CPU simulation included), so that rate does not count time the
+process waited for a core; but the two vCPUs are hyperthreads of about one core,
+so a busy sibling still slows it. ``wall`` (the whole ``train()`` call, env
+creation included) is printed too, and so is the load other jobs put on the
+machine during each run. The headline is the median over repeats of the
+per-repeat ratio ``drs / sparse`` of the steady wall rates (goal >= 0.95).
+
+Where the steady rounds' time goes: the same hook also wraps a few methods on
+their classes (``ManiSkillEnv._step`` / ``_reset``, ``SACAgent.update``,
+``StageRewardTransform.forward``, ``StageBuffers.sample`` / ``extend``,
+``DiscriminatorLoss.forward``) and prints ms per round of each for both rewards;
+``rest`` is the round's wall time minus those (policy inference, SAC replay
+sampling, the discriminator's backward and Adam step, bookkeeping).
+
+The discriminator only trains once a head has both success and failure states.
+A random policy on PickCube almost never grasps, so without demos no head gets
+success data within a short budget and the "DrS" run would skip every
+discriminator step. By default the script therefore writes ``--demo-states``
+synthetic success states (random observations with the stage indicators set) as
+a ``demos`` file, like a run with demos: every head then trains on every SAC
+update once the first episodes end (``--learning-starts`` defaults to the step
+where they end). ``--no-demos`` measures the loop without them. The table says in
+how many update rounds the discriminator actually trained.
+
+Part 2 (the explanation). Time per call of the pieces the DrS loop adds, at the
+same sizes, on random data (no env): one SAC update (``rb.sample()`` +
+``SACAgent.update``) with and without the sample-time reward transform, the
+discriminator step exactly as the trainer runs it (``StageBuffers.sample`` + loss +
+backward + Adam + the checks), and ``StageBuffers.extend`` of one round. From these
+and part 1's sparse round time it prints the drs/sparse ratio they predict, and
+the ratio with a direct-gather prototype of ``StageBuffers.sample`` (one
+``randint`` + gather per buffer instead of up to 2K ``ReplayBuffer.sample`` calls
+per head), written in this file and not used by the trainer.
+
+Usage (defaults: about 3-4 min on 2 cores, 6 train() runs)::
+
+    OMP_NUM_THREADS=1 python benchmarks/bench_drs_overhead.py
+    OMP_NUM_THREADS=1 python benchmarks/bench_drs_overhead.py --paper --repeats 2   # batch 1024, disc batch 1024, ~6 min
+    OMP_NUM_THREADS=1 python benchmarks/bench_drs_overhead.py --skip-train   # micro only, ~30 s
+
+This is a script, not a test: it asserts nothing about speed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import gc
+import os
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+
+class OtherLoad:
+    """Cores kept busy by *other* processes while timing (from /proc/stat; NaN off Linux).
+
+    A value near 0 means the machine was ours; near 1 on this 2-vCPU machine means
+    another job shared it (and, the vCPUs being hyperthreads of about one core,
+    slowed even this process's CPU time).
+    """
+
+    def __init__(self) -> None:
+        self._start = self._read()
+
+    @staticmethod
+    def _read() -> tuple[float, float, float] | None:
+        try:
+            with open("/proc/stat") as f:
+                fields = [float(x) for x in f.readline().split()[1:]]
+        except OSError:
+            return None
+        hz = os.sysconf("SC_CLK_TCK")
+        busy = (sum(fields[:8]) - fields[3] - fields[4]) / hz  # all but idle and iowait
+        own = sum(os.times()[:4])
+        return busy, own, time.perf_counter()
+
+    def cores(self) -> float:
+        end = self._read()
+        if self._start is None or end is None:
+            return float("nan")
+        (b0, o0, t0), (b1, o1, t1) = self._start, end
+        return max(0.0, (b1 - b0) - (o1 - o0)) / max(t1 - t0, 1e-9)
+
+
+REWARDS = ("drs", "sparse")
+
+
+# ------------------------------------------------------------------ helpers
+def _quartiles(values: list[float]) -> tuple[float, float]:
+    if len(values) < 2:
+        return values[0], values[0]
+    q = statistics.quantiles(values, n=4, method="inclusive")
+    return q[0], q[2]
+
+
+def _fmt(values: list[float], digits: int = 1) -> str:
+    q1, q3 = _quartiles(values)
+    return f"{statistics.median(values):.{digits}f} [{q1:.{digits}f}-{q3:.{digits}f}]"
+
+
+def compose(reward: str, args: argparse.Namespace, demos: str | None):
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_module
+
+    overrides = [
+        f"reward={reward}",
+        "phase=learn",
+        "progress=false",
+        "eval.episodes=0",
+        f"seed={args.seed}",
+        f"threads={args.threads}",
+        f"total_steps={args.total_steps}",
+        f"log_every={args.train_every}",
+        "checkpoint.every=1000000000",
+        f"algo.num_envs={args.num_envs}",
+        f"algo.train_every={args.train_every}",
+        f"algo.utd={args.utd}",
+        f"algo.learning_starts={args.learning_starts}",
+        f"algo.batch_size={args.batch_size}",
+        f"algo.hidden={args.hidden}",
+        f"algo.depth={args.depth}",
+    ]
+    if reward == "drs":
+        overrides.append(f"reward.disc.batch_size={args.disc_batch_size}")
+        if demos:
+            overrides.append(f"demos={demos}")
+    with initialize_config_module("torchrl_drs.conf", version_base=None):
+        return hydra_compose("learn", overrides=overrides)
+
+
+def read_rates(
+    metrics: Path, learning_starts: int, stamps: list[tuple[int, float, float]]
+) -> dict[str, float]:
+    """Steady env-steps/s between the first round with updates and the last logged round.
+
+    ``stamps`` are ``(step, perf_counter, process_time)`` taken as each metrics row
+    was logged (empty if the hook could not be installed: then the wall rate comes
+    from the csv's ``time/env_steps_per_s`` alone and the CPU rate is NaN).
+    """
+    with metrics.open() as f:
+        rows = [r for r in csv.DictReader(f) if r.get("time/env_steps_per_s")]
+    steps = [float(r["step"]) for r in rows]
+    rates = [float(r["time/env_steps_per_s"]) for r in rows]
+    elapsed = [s / v for s, v in zip(steps, rates, strict=True)]
+    i0 = next(i for i, s in enumerate(steps) if s >= learning_starts)
+    out = {
+        "steady": (steps[-1] - steps[i0]) / (elapsed[-1] - elapsed[i0]),
+        "since_start": rates[-1],
+        "update_rounds": float(len(rows) - i0),
+        "disc_rounds": float(sum(1 for r in rows[i0:] if r.get("disc/accuracy_head0"))),
+        "round_s": (elapsed[-1] - elapsed[i0]) / max(1, len(rows) - 1 - i0),
+        "steady_cpu": float("nan"),
+        "round_cpu_s": float("nan"),
+    }
+    st = [x for x in stamps if x[0] in set(int(s) for s in steps)]
+    if len(st) == len(steps):
+        (s0, w0, c0), (s1, w1, c1) = st[i0], st[-1]
+        out["steady"] = (s1 - s0) / (w1 - w0)  # same as the csv's, from exact clocks
+        out["steady_cpu"] = (s1 - s0) / (c1 - c0)
+        out["round_s"] = (w1 - w0) / max(1, len(st) - 1 - i0)
+        out["round_cpu_s"] = (c1 - c0) / max(1, len(st) - 1 - i0)
+    return out
+
+
+def write_demos(path: Path, obs_dim: int, n_indicators: int, n: int, seed: int) -> None:
+    g = torch.Generator().manual_seed(seed)
+    obs = torch.randn(n, obs_dim, generator=g)
+    if n_indicators:
+        obs[:, -n_indicators:] = 1.0  # success states: every designed indicator holds
+    torch.save({"next": {"observation": obs}}, path)
+
+
+# ------------------------------------------------------------------ part 1
+#: Methods timed inside train() for the per-round breakdown: (module, class, method, part).
+PROBED = (
+    ("torchrl_drs.envs.maniskill", "ManiSkillEnv", "_step", "env step+reset"),
+    ("torchrl_drs.envs.maniskill", "ManiSkillEnv", "_reset", "env step+reset"),
+    ("torchrl_drs.agents.sac", "SACAgent", "update", "SAC update (no sampling)"),
+    ("torchrl_drs.reward", "StageRewardTransform", "forward", "sample-time reward"),
+    ("torchrl_drs.buffers", "StageBuffers", "sample", "StageBuffers.sample"),
+    ("torchrl_drs.objectives", "DiscriminatorLoss", "forward", "disc loss forward"),
+    ("torchrl_drs.buffers", "StageBuffers", "extend", "StageBuffers.extend"),
+)
+PARTS = tuple(dict.fromkeys(p for *_, p in PROBED))
+
+
+class Probe:
+    """Accumulates wall time spent in :data:`PROBED` methods (patched on their classes)."""
+
+    def __init__(self) -> None:
+        self.acc = dict.fromkeys(PARTS, 0.0)
+        self._saved: list[tuple[type, str, object]] = []
+
+    def install(self) -> None:
+        import importlib
+
+        for module, cls_name, meth, part in PROBED:
+            cls = getattr(importlib.import_module(module), cls_name, None)
+            orig = getattr(cls, meth, None) if cls is not None else None
+            if orig is None or meth not in vars(cls):
+                continue  # renamed upstream: that part reads 0
+
+            def timed(*a, _orig=orig, _part=part, **kw):
+                t0 = time.perf_counter()
+                try:
+                    return _orig(*a, **kw)
+                finally:
+                    self.acc[_part] += time.perf_counter() - t0
+
+            self._saved.append((cls, meth, orig))
+            setattr(cls, meth, timed)
+
+    def uninstall(self) -> None:
+        for cls, meth, orig in reversed(self._saved):
+            setattr(cls, meth, orig)
+        self._saved.clear()
+
+
+def run_train(args: argparse.Namespace, tmp: Path) -> dict[str, list[dict[str, float]]]:
+    import torchrl_drs.trainer as trainer
+    from torchrl_drs.trainer import make_env, train
+
+    # One env up front: the observation size for the demos file, and imports / Vulkan
+    # shader caches warmed so that the first timed run is not penalised.
+    probe_cfg = compose("sparse", args, None)
+    t0 = time.perf_counter()
+    env = make_env(probe_cfg, args.num_envs, seed=args.seed)
+    obs_dim = int(env.observation_spec["observation"].shape[-1])
+    env.close()
+    n_ind = len(probe_cfg.task.get("indicators") or {})
+    print(
+        f"env probe: obs_dim={obs_dim}, {n_ind} designed indicators ({time.perf_counter() - t0:.1f} s)"
+    )
+    demos = None
+    if not args.no_demos:
+        demos = str(tmp / "demos.pt")
+        write_demos(Path(demos), obs_dim, n_ind, args.demo_states, args.seed)
+
+    results: dict[str, list[dict[str, float]]] = {r: [] for r in REWARDS}
+    for rep in range(args.repeats):
+        order = REWARDS if rep % 2 == 0 else REWARDS[::-1]
+        for reward in order:
+            cfg = compose(reward, args, demos)
+            run_dir = tmp / f"rep{rep}-{reward}"
+            stamps: list[tuple[int, float, float]] = []
+            parts: list[dict[str, float]] = []
+            probe = Probe()
+            csv_cls = getattr(trainer, "MetricsCSV", None)
+            orig_log = getattr(csv_cls, "log", None)
+            if orig_log is not None:  # time each logged round with both clocks
+
+                def log(self, step, metrics, _orig=orig_log, _st=stamps, _p=parts, _pr=probe):
+                    _st.append((int(step), time.perf_counter(), time.process_time()))
+                    _p.append(dict(_pr.acc))
+                    return _orig(self, step, metrics)
+
+                csv_cls.log = log
+                probe.install()
+            gc.collect()
+            load = OtherLoad()
+            t0 = time.perf_counter()
+            try:
+                train(cfg, run_dir)
+            finally:
+                probe.uninstall()
+                if orig_log is not None:
+                    csv_cls.log = orig_log
+            wall = time.perf_counter() - t0
+            res = read_rates(run_dir / "metrics.csv", args.learning_starts, stamps)
+            i0 = next((i for i, st in enumerate(stamps) if st[0] >= args.learning_starts), None)
+            if i0 is not None and len(parts) > i0 + 1:
+                n_rounds = len(parts) - 1 - i0
+                for part in PARTS:
+                    res[f"ms/{part}"] = 1e3 * (parts[-1][part] - parts[i0][part]) / n_rounds
+                res["ms/rest"] = 1e3 * res["round_s"] - sum(res[f"ms/{p}"] for p in PARTS)
+            res["wall"] = wall
+            res["other_load"] = load.cores()
+            results[reward].append(res)
+            print(
+                f"  repeat {rep} {reward:<6}: steady {res['steady']:6.1f} env-steps/s "
+                f"({res['steady_cpu']:6.1f} per CPU-s), since collector start "
+                f"{res['since_start']:6.1f}, wall {wall:5.1f} s, "
+                f"disc trained in {res['disc_rounds']:.0f}/{res['update_rounds']:.0f} update rounds, "
+                f"other jobs' load {res['other_load']:.2f} cores",
+                flush=True,
+            )
+    return results
+
+
+def report_train(args: argparse.Namespace, results: dict[str, list[dict[str, float]]]) -> float:
+    print(
+        f"\nPart 1: train() on PickCube-v1, {args.total_steps} env steps, updates from step "
+        f"{args.learning_starts} ({args.utd} per env step), {args.num_envs} envs, batch "
+        f"{args.batch_size}, disc batch {args.disc_batch_size}, {args.repeats} repeats per reward"
+    )
+    cols = (
+        ("steady", "steady env-steps/s"),
+        ("steady_cpu", "per CPU-second"),
+        ("since_start", "since start"),
+        ("wall", "wall s"),
+        ("other_load", "others' load, cores"),
+    )
+    print(f"  {'reward':<7}" + "".join(f" {title:>24}" for _, title in cols))
+    for reward in REWARDS:
+        rs = results[reward]
+        print(f"  {reward:<7}" + "".join(f" {_fmt([r[k] for r in rs]):>24}" for k, _ in cols))
+    pairs = list(zip(results["drs"], results["sparse"], strict=True))
+
+    def ratios(key: str, inverse: bool = False) -> list[float]:
+        return [s[key] / d[key] if inverse else d[key] / s[key] for d, s in pairs]
+
+    steady = ratios("steady")
+    print(f"  drs/sparse, steady env-steps/s (the headline): {_fmt(steady, 3)}")
+    print(f"  drs/sparse, steady env-steps per CPU-second:   {_fmt(ratios('steady_cpu'), 3)}")
+    print(f"  drs/sparse, since collector start:             {_fmt(ratios('since_start'), 3)}")
+    print(f"  sparse/drs of whole train() wall time:         {_fmt(ratios('wall', True), 3)}")
+    print(
+        "  (median [quartiles] of the per-repeat ratios; wall time includes env creation and the final save)"
+    )
+    if all("ms/rest" in r for rs in results.values() for r in rs):
+        print(
+            "  where a steady round's wall time goes (ms per round, median over repeats; timed "
+            "inside train() by wrapping these methods):"
+        )
+        print(f"    {'part':<28} {'drs':>9} {'sparse':>9} {'drs - sparse':>13}")
+        for part in (*PARTS, "rest", "round"):
+            key = "round_s" if part == "round" else f"ms/{part}"
+            scale = 1e3 if part == "round" else 1.0
+            d = statistics.median(r[key] * scale for r in results["drs"])
+            sp = statistics.median(r[key] * scale for r in results["sparse"])
+            print(f"    {part:<28} {d:9.1f} {sp:9.1f} {d - sp:13.1f}")
+        print(
+            "    (rest: policy inference in the collector, SAC replay sampling and extend, the "
+            "discriminator's backward + Adam, bookkeeping)"
+        )
+    med = statistics.median(steady)
+    print(f"  -> drs/sparse = {med:.3f}: {'meets' if med >= 0.95 else 'MISSES'} the >= 0.95 goal")
+    worst = max(r["other_load"] for rs in results.values() for r in rs)
+    if worst > 0.25:
+        print(
+            f"  NOTE: other jobs kept up to {worst:.2f} cores busy during some runs: the repeats "
+            "are disturbed; compare ratios within a repeat, or rerun with more --repeats"
+        )
+    return statistics.median(r["round_s"] for r in results["sparse"])
+
+
+# ------------------------------------------------------------------ part 2
+def build_micro(args: argparse.Namespace, obs_dim: int, n_stages: int):
+    """The pieces the DrS loop adds, on random data, wired like train() wires them."""
+    from tensordict import TensorDict
+    from torchrl.data import Bounded, LazyTensorStorage, ReplayBuffer
+
+    from torchrl_drs.agents import SACAgent
+    from torchrl_drs.buffers import StageBuffers
+    from torchrl_drs.modules import StageDiscriminator
+    from torchrl_drs.objectives import DiscriminatorLoss
+    from torchrl_drs.reward import StageRewardTransform
+
+    torch.manual_seed(args.seed)
+    g = torch.Generator().manual_seed(args.seed)
+    n = args.micro_buffer
+
+    def transitions(n: int) -> TensorDict:
+        stage = torch.randint(0, n_stages + 1, (n, 1), generator=g)
+        done = torch.rand(n, 1, generator=g) < 0.01
+        return TensorDict(
+            observation=torch.randn(n, obs_dim, generator=g),
+            action=torch.rand(n, 4, generator=g) * 2 - 1,
+            next=TensorDict(
+                observation=torch.randn(n, obs_dim, generator=g),
+                reward=torch.zeros(n, 1),
+                stage=stage,
+                done=done,
+                terminated=done.clone(),
+                truncated=torch.zeros_like(done),
+                batch_size=[n],
+            ),
+            batch_size=[n],
+        )
+
+    data = transitions(n)
+    disc = StageDiscriminator(obs_dim, n_stages, hidden=args.disc_hidden)
+    rb_sparse = ReplayBuffer(storage=LazyTensorStorage(n), batch_size=args.batch_size)
+    rb_sparse.extend(data)
+    rb_drs = ReplayBuffer(storage=LazyTensorStorage(n), batch_size=args.batch_size)
+    rb_drs.extend(data.clone())
+    rb_drs.append_transform(StageRewardTransform(disc, formulation="drs"))
+
+    def agent():
+        torch.manual_seed(args.seed)
+        return SACAgent(
+            obs_dim,
+            Bounded(-1.0, 1.0, shape=(4,)),
+            hidden=args.hidden,
+            depth=args.depth,
+            gamma=0.8,
+            tau=0.005,
+            lr=3e-4,
+        )
+
+    agent_sparse, agent_drs = agent(), agent()
+
+    # Stage buffers with rows in every B_j: one env per stage j, an episode of
+    # constant stage j that ends at its last step, routed whole into B_j.
+    per = max(args.disc_batch_size, n // (n_stages + 1))
+    stage_buffers = StageBuffers(n_stages, capacity=4 * per)
+    stage_buffers.extend(
+        TensorDict(
+            next=TensorDict(
+                observation=torch.randn(n_stages + 1, per, obs_dim, generator=g),
+                stage=torch.arange(n_stages + 1)[:, None, None].expand(n_stages + 1, per, 1),
+                done=torch.zeros(n_stages + 1, per, 1, dtype=torch.bool).index_fill_(
+                    1, torch.tensor([per - 1]), True
+                ),
+                batch_size=[n_stages + 1, per],
+            ),
+            batch_size=[n_stages + 1, per],
+        )
+    )
+    disc_loss = DiscriminatorLoss(disc)
+    disc_optim = torch.optim.Adam(disc.parameters(), lr=3e-4)
+    window: dict[str, list[float]] = {}
+    fixed_disc_batch = stage_buffers.sample(args.disc_batch_size)
+
+    def sac_sparse():
+        sample = rb_sparse.sample()
+        agent_sparse.update(sample)
+        float(sample["next", "reward"].mean())
+
+    def sac_drs():
+        sample = rb_drs.sample()
+        agent_drs.update(sample)
+        float(sample["next", "reward"].mean())
+
+    def disc_step(batch=None):
+        # trainer.py's inner block, checks and per-head accuracy reads included
+        if not bool(disc.done.all()) and stage_buffers.has_data().any():
+            d = disc_loss(stage_buffers.sample(args.disc_batch_size) if batch is None else batch)
+            if not torch.isfinite(d["loss_discriminator"]).all():
+                raise FloatingPointError("loss_discriminator")
+            disc_optim.zero_grad(set_to_none=True)
+            d["loss_discriminator"].backward()
+            disc_optim.step()
+            for k in range(n_stages):
+                if bool(d["active_heads"][k]):
+                    window.setdefault(f"disc/accuracy_head{k}", []).append(
+                        float(d["accuracy_per_head"][k])
+                    )
+            window.clear()
+
+    # one training round's collector batch [num_envs, train_every / num_envs]
+    t_env = args.train_every // args.num_envs
+    ext_sb = StageBuffers(n_stages, capacity=1_000_000)
+    round_td = TensorDict(
+        next=TensorDict(
+            observation=torch.randn(args.num_envs, t_env, obs_dim, generator=g),
+            stage=torch.randint(0, 2, (args.num_envs, t_env, 1), generator=g),
+            done=torch.zeros(args.num_envs, t_env, 1, dtype=torch.bool).index_fill_(
+                1, torch.tensor([t_env - 1]), True
+            ),
+            batch_size=[args.num_envs, t_env],
+        ),
+        batch_size=[args.num_envs, t_env],
+    )
+
+    return {
+        "SAC update, sparse (rb.sample + update)": sac_sparse,
+        "SAC update, drs (+ sample-time reward)": sac_drs,
+        "rb.sample, sparse": rb_sparse.sample,
+        "rb.sample, drs (reward transform)": rb_drs.sample,
+        "disc step (as in trainer)": disc_step,
+        "  disc: StageBuffers.sample only": lambda: stage_buffers.sample(args.disc_batch_size),
+        "  disc: loss+backward+Adam, fixed batch": lambda: disc_step(fixed_disc_batch),
+        "  disc: direct-gather sample (prototype)": lambda: direct_gather_sample(
+            stage_buffers, args.disc_batch_size
+        ),
+        "StageBuffers.extend (1 round)": lambda: ext_sb.extend(round_td),
+    }
+
+
+def direct_gather_sample(stage_buffers, n: int):
+    """What ``StageBuffers.sample(n)`` returns, drawn with one randint + gather per buffer.
+
+    A prototype of a cheaper sampler (not used by the trainer): the heads' success and
+    failure pools are unions of the same K + 1 buffers, so all the rows a step needs
+    from buffer ``j`` are drawn at once from its storage, then split per head.
+    ``StageBuffers.sample`` instead makes up to ``2K`` ``ReplayBuffer.sample`` calls
+    per head (12 for K = 3), each with the sampler / transform / TensorDict overhead.
+    """
+    from tensordict import TensorDict
+
+    from torchrl_drs.buffers import proportional_counts
+
+    k_stages = stage_buffers.n_stages
+    sizes = stage_buffers.sizes
+    has = stage_buffers.has_data()
+    need = [[0] * (k_stages + 1) for _ in range(k_stages)]  # need[k][j]: rows of B_j, both sides
+    plan = []
+    for k in range(k_stages):
+        if not bool(has[k]):
+            plan.append(None)
+            continue
+        succ = proportional_counts(sizes[k + 1 :], n)
+        fail = proportional_counts(sizes[: k + 1], n)
+        plan.append((succ, fail))
+        for j, c in enumerate(fail):
+            need[k][j] += c
+        for j, c in enumerate(succ, start=k + 1):
+            need[k][j] += c
+    rows = []
+    for j, buf in enumerate(stage_buffers._buffers):
+        total = sum(need[k][j] for k in range(k_stages))
+        idx = torch.randint(0, sizes[j], (total,)) if total else None
+        rows.append(buf.storage[idx]["observation"] if total else None)
+    offsets = [0] * (k_stages + 1)
+
+    def take(j: int, c: int) -> torch.Tensor:
+        out = rows[j][offsets[j] : offsets[j] + c]
+        offsets[j] += c
+        return out
+
+    zeros = torch.zeros(n, stage_buffers._obs_dim)
+    succ_rows, fail_rows = [], []
+    for k in range(k_stages):
+        if plan[k] is None:
+            succ_rows.append(zeros)
+            fail_rows.append(zeros)
+            continue
+        succ, fail = plan[k]
+        fail_rows.append(torch.cat([take(j, c) for j, c in enumerate(fail) if c]))
+        succ_rows.append(torch.cat([take(j, c) for j, c in enumerate(succ, start=k + 1) if c]))
+    batch = [k_stages, n]
+    return TensorDict(
+        success=TensorDict(observation=torch.stack(succ_rows), batch_size=batch),
+        failure=TensorDict(observation=torch.stack(fail_rows), batch_size=batch),
+        has_data=has.unsqueeze(-1).expand(*batch),
+        batch_size=batch,
+    )
+
+
+def run_micro(args: argparse.Namespace, sparse_round_s: float | None) -> None:
+    obs_dim, n_stages = 44, 3  # PickCube-v1 state + 2 indicators; grasped, placed, success
+    fns = build_micro(args, obs_dim, n_stages)
+    names = list(fns)
+    for fn in fns.values():  # warm up
+        for _ in range(3):
+            fn()
+    ms: dict[str, list[float]] = {k: [] for k in names}
+    load = OtherLoad()
+    for r in range(args.micro_rounds):
+        rot = names[r % len(names) :] + names[: r % len(names)]
+        for name in rot:
+            calls = args.micro_calls if name.startswith("SAC") else 5 * args.micro_calls
+            gc.collect()
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                fns[name]()
+            ms[name].append((time.perf_counter() - t0) / calls * 1e3)
+    print(
+        f"\nPart 2: time per call, batch {args.batch_size}, disc batch {args.disc_batch_size} per head "
+        f"(K={n_stages}), MLPs {args.depth}x{args.hidden}; median [quartiles] of {args.micro_rounds} rounds; "
+        f"other jobs' load {load.cores():.2f} cores"
+    )
+    ref = ms["SAC update, sparse (rb.sample + update)"]
+    for name in names:
+        pct = [100 * a / b for a, b in zip(ms[name], ref, strict=True)]
+        print(
+            f"  {name:<42} {_fmt(ms[name], 3):>26} ms   {statistics.median(pct):6.1f}% of a SAC update"
+        )
+    n_updates = max(1, round(args.train_every * args.utd))
+    med = {k: statistics.median(v) for k, v in ms.items()}
+    transform_ms = med["rb.sample, drs (reward transform)"] - med["rb.sample, sparse"]
+    extra_ms = (
+        n_updates * (transform_ms + med["disc step (as in trainer)"])
+        + med["StageBuffers.extend (1 round)"]
+    )
+    print(
+        f"  DrS adds per training round ({n_updates} updates): {extra_ms:.1f} ms "
+        f"= {n_updates} x (reward transform {transform_ms:.3f} + disc step "
+        f"{med['disc step (as in trainer)']:.3f}) + one extend"
+    )
+    fast_ms = (
+        n_updates
+        * (
+            transform_ms
+            + med["disc step (as in trainer)"]
+            - med["  disc: StageBuffers.sample only"]
+            + med["  disc: direct-gather sample (prototype)"]
+        )
+        + med["StageBuffers.extend (1 round)"]
+    )
+    print(
+        f"  with the direct-gather stage sampling (prototype above) it would add {fast_ms:.1f} ms"
+    )
+    if sparse_round_s:
+        pred = sparse_round_s / (sparse_round_s + extra_ms / 1e3)
+        pred_fast = sparse_round_s / (sparse_round_s + fast_ms / 1e3)
+        print(
+            f"  with part 1's sparse round of {sparse_round_s * 1e3:.0f} ms (wall), that predicts "
+            f"drs/sparse = {pred:.3f} now, {pred_fast:.3f} with direct-gather sampling"
+        )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--total-steps", type=int, default=1536)
+    parser.add_argument(
+        "--learning-starts",
+        type=int,
+        default=448,
+        help="first round with updates (a multiple of --train-every avoids a torchrl warning)",
+    )
+    parser.add_argument("--num-envs", type=int, default=4)
+    parser.add_argument(
+        "--train-every", type=int, default=64, help="env steps per round (algo.train_every)"
+    )
+    parser.add_argument(
+        "--utd", type=float, default=0.5, help="SAC updates per env step (algo.utd)"
+    )
+    parser.add_argument("--batch-size", type=int, default=128, help="SAC batch (paper: 1024)")
+    parser.add_argument("--disc-batch-size", type=int, default=128, help="per head (paper: 1024)")
+    parser.add_argument("--hidden", type=int, default=256)
+    parser.add_argument("--depth", type=int, default=3)
+    parser.add_argument("--paper", action="store_true", help="batch 1024, disc batch 1024, 3x256")
+    parser.add_argument(
+        "--repeats", type=int, default=3, help="train() runs per reward, interleaved"
+    )
+    parser.add_argument("--no-demos", action="store_true", help="no synthetic success demos")
+    parser.add_argument("--demo-states", type=int, default=2000)
+    parser.add_argument("--threads", type=int, default=1, help="cfg.threads (train sets torch's)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--skip-train", action="store_true", help="part 2 only")
+    parser.add_argument("--skip-micro", action="store_true", help="part 1 only")
+    parser.add_argument("--micro-rounds", type=int, default=6)
+    parser.add_argument(
+        "--micro-calls",
+        type=int,
+        default=10,
+        help="SAC updates per block (x5 for the small pieces)",
+    )
+    parser.add_argument("--micro-buffer", type=int, default=20_000)
+    args = parser.parse_args()
+    if args.paper:
+        args.batch_size, args.disc_batch_size, args.hidden, args.depth = 1024, 1024, 256, 3
+    args.disc_hidden = 32  # conf/reward/drs.yaml
+    torch.set_num_threads(args.threads)
+
+    print(
+        f"machine: {platform.processor() or platform.machine()}, os.cpu_count()={os.cpu_count()}, "
+        f"torch threads={torch.get_num_threads()}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
+        f"torch {torch.__version__}"
+    )
+    sparse_round_s = None
+    if not args.skip_train:
+        with tempfile.TemporaryDirectory(prefix="bench_drs_") as tmp:
+            results = run_train(args, Path(tmp))
+        sparse_round_s = report_train(args, results)
+    if not args.skip_micro:
+        run_micro(args, sparse_round_s)
+
+
+if __name__ == "__main__":
+    main()
