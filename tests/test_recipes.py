@@ -207,3 +207,31 @@ def test_multirun_sweep_over_baseline_rewards(tmp_path):
             assert all(-2 <= x <= -1 for x in sampled)
         else:  # sparse and dense in [0, 1] (normalized_dense); semi-sparse = stage >= 0
             assert all(x >= 0 for x in sampled)
+
+
+def test_non_finite_loss_stops_after_checkpoint(tmp_path):
+    """An absurd learning rate makes the TD loss overflow: the run stops with the step, after a checkpoint."""
+    from torchrl_drs.trainer import NonFiniteError, train
+
+    with initialize_config_module("torchrl_drs.conf", version_base=None):
+        cfg = compose(
+            "reuse",
+            overrides=[
+                "task=navigation_test",
+                "algo=dqn",
+                "reward=sparse",
+                "algo.lr=1e30",
+                "algo.learning_starts=64",
+                "total_steps=4000",
+                "eval.episodes=0",
+                "progress=false",
+                "checkpoint.every=100000",
+            ],
+        )
+    with pytest.raises(NonFiniteError, match=r"non-finite loss at env step \d+") as err:
+        train(cfg, tmp_path)
+    assert "checkpointed" in str(err.value)
+    saved = [
+        p.name for p in (tmp_path / "checkpoints").iterdir() if p.name.startswith("checkpoint-")
+    ]
+    assert len(saved) == 1

@@ -49,7 +49,15 @@ from torchrl_drs.objectives import DiscriminatorLoss
 from torchrl_drs.reward import FORMULATIONS, StageRewardTransform
 from torchrl_drs.stages import StageIndicatorTransform
 
-__all__ = ["ConfigError", "EpisodeTracker", "evaluate", "make_env", "train", "validate_config"]
+__all__ = [
+    "ConfigError",
+    "EpisodeTracker",
+    "NonFiniteError",
+    "evaluate",
+    "make_env",
+    "train",
+    "validate_config",
+]
 
 #: Rewards that come from a learned discriminator (trained when phase=learn,
 #: loaded from ``reward.checkpoint`` when phase=reuse).
@@ -546,7 +554,14 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
             if state.step >= algo.learning_starts:
                 for _ in range(n_updates):
                     sample = rb.sample()
-                    out = agent.update(sample)
+                    try:
+                        out = agent.update(sample)  # checks its losses before any step
+                    except FloatingPointError as err:
+                        save_now("last good state before non-finite losses")
+                        raise NonFiniteError(
+                            f"{err} at env step {state.step} (update {state.updates}); the last good "
+                            f"state is checkpointed in {ckpt_dir}. Lower the learning rates or check the rewards."
+                        ) from err
                     state.updates += 1
                     window.setdefault("train/sampled_reward", []).append(
                         float(sample["next", "reward"].mean())
