@@ -388,8 +388,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
         logging.WARNING
     )  # per-storage / per-checkpoint INFO lines
     threads = int(cfg.get("threads", 1))
-    torch.set_num_threads(threads)
-    os.environ.setdefault("OMP_NUM_THREADS", str(threads))
+    torch.set_num_threads(threads)  # (OMP_NUM_THREADS itself is set by cli.run before torch loads)
     if run_dir is None:
         try:
             from hydra.core.hydra_config import HydraConfig
