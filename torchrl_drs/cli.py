@@ -13,8 +13,6 @@ Examples:
 
 from __future__ import annotations
 
-import os
-
 import hydra
 from omegaconf import DictConfig
 
@@ -23,8 +21,6 @@ CONFIG_PATH = "pkg://torchrl_drs.conf"
 
 def run(cfg: DictConfig) -> float:
     """Trains one phase; returns the final evaluation success rate (NaN without evaluation)."""
-    # Before torch is imported (it reads OMP_NUM_THREADS once); an explicit env var wins.
-    os.environ.setdefault("OMP_NUM_THREADS", str(cfg.get("threads", 1)))
     from torchrl_drs.trainer import train
 
     return float(train(cfg).get("eval/success_rate", float("nan")))

@@ -388,7 +388,9 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
         logging.WARNING
     )  # per-storage / per-checkpoint INFO lines
     threads = int(cfg.get("threads", 1))
-    torch.set_num_threads(threads)  # (OMP_NUM_THREADS itself is set by cli.run before torch loads)
+    # torch is already loaded here (the package imports it), so OMP_NUM_THREADS would be
+    # read too late; set_num_threads sets torch's intra-op (OpenMP) pool directly.
+    torch.set_num_threads(threads)
     if run_dir is None:
         try:
             from hydra.core.hydra_config import HydraConfig
