@@ -70,39 +70,8 @@ from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
+from _timing import OtherLoad, quartiles
 from torch import nn
-
-
-class OtherLoad:
-    """Cores kept busy by *other* processes while timing (from /proc/stat; NaN off Linux).
-
-    A value near 0 means the machine was ours; near 1 on this 2-vCPU machine means
-    another job shared it (and, the vCPUs being hyperthreads of about one core,
-    slowed even this process's CPU time).
-    """
-
-    def __init__(self) -> None:
-        self._start = self._read()
-
-    @staticmethod
-    def _read() -> tuple[float, float, float] | None:
-        try:
-            with open("/proc/stat") as f:
-                fields = [float(x) for x in f.readline().split()[1:]]
-        except OSError:
-            return None
-        hz = os.sysconf("SC_CLK_TCK")
-        busy = (sum(fields[:8]) - fields[3] - fields[4]) / hz  # all but idle and iowait
-        own = sum(os.times()[:4])
-        return busy, own, time.perf_counter()
-
-    def cores(self) -> float:
-        end = self._read()
-        if self._start is None or end is None:
-            return float("nan")
-        (b0, o0, t0), (b1, o1, t1) = self._start, end
-        return max(0.0, (b1 - b0) - (o1 - o0)) / max(t1 - t0, 1e-9)
-
 
 OBS_DIM, ACT_DIM = 44, 4  # PickCube-v1 state obs with the 2 stage indicators appended; 4-dim action
 
@@ -389,13 +358,6 @@ def _block(step: Callable[[], object], n: int) -> float:
     return n / (time.perf_counter() - t0)
 
 
-def _quartiles(values: list[float]) -> tuple[float, float]:
-    if len(values) < 2:
-        return values[0], values[0]
-    q = statistics.quantiles(values, n=4, method="inclusive")
-    return q[0], q[2]
-
-
 def _time_sampling(rb, data, batch_size: int, rounds: int, n: int = 200) -> None:
     size = data["obs"].shape[0]
 
@@ -414,7 +376,7 @@ def _time_sampling(rb, data, batch_size: int, rounds: int, n: int = 200) -> None
             res[key].append(1e3 / _block(fns[key], n))
     print(f"\nsampling alone (batch {batch_size}, {n} calls x {rounds} rounds), ms per call:")
     for key, v in res.items():
-        q1, q3 = _quartiles(v)
+        q1, q3 = quartiles(v)
         print(f"  {key:<18} {statistics.median(v):7.3f} ms  [{q1:.3f}-{q3:.3f}]")
 
 
@@ -501,7 +463,7 @@ def main() -> None:
         if ref not in thr or name not in thr:
             return None
         rs = [a / b for a, b in zip(thr[name], thr[ref], strict=True)]
-        return (statistics.median(rs), *_quartiles(rs))
+        return (statistics.median(rs), *quartiles(rs))
 
     others = load.cores()
     print(
@@ -511,7 +473,7 @@ def main() -> None:
     print(f"  {'variant':<26} {'upd/s':>7} {'spread':>15}   {'x ours':>22}   {'x plain':>22}")
     for name in thr:
         med = statistics.median(thr[name])
-        q1, q3 = _quartiles(thr[name])
+        q1, q3 = quartiles(thr[name])
         cells = []
         for ref in ("ours", "plain"):
             r = ratio(name, ref)
