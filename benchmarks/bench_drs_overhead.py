@@ -345,6 +345,7 @@ def build_micro(args: argparse.Namespace, obs_dim: int, n_stages: int):
     from torchrl_drs.modules import StageDiscriminator
     from torchrl_drs.objectives import DiscriminatorLoss
     from torchrl_drs.reward import StageRewardTransform
+    from torchrl_drs.trainer import discriminator_step
 
     torch.manual_seed(args.seed)
     g = torch.Generator().manual_seed(args.seed)
@@ -423,20 +424,21 @@ def build_micro(args: argparse.Namespace, obs_dim: int, n_stages: int):
         float(sample["next", "reward"].mean())
 
     def disc_step(batch=None):
-        # trainer.py's inner block, checks and per-head accuracy reads included
-        if not bool(disc.done.all()) and stage_buffers.has_data().any():
-            d = disc_loss(stage_buffers.sample(args.disc_batch_size) if batch is None else batch)
-            if not torch.isfinite(d["loss_discriminator"]).all():
-                raise FloatingPointError("loss_discriminator")
+        # trainer.py's inner block: discriminator_step, then the per-head accuracy reads
+        if batch is None:
+            d = discriminator_step(disc_loss, disc_optim, stage_buffers, args.disc_batch_size)
+        else:  # a fixed batch (loss + backward + Adam only)
+            d = disc_loss(batch)
             disc_optim.zero_grad(set_to_none=True)
             d["loss_discriminator"].backward()
             disc_optim.step()
+        if d is not None:
             for k in range(n_stages):
                 if bool(d["active_heads"][k]):
                     window.setdefault(f"disc/accuracy_head{k}", []).append(
                         float(d["accuracy_per_head"][k])
                     )
-            window.clear()
+        window.clear()
 
     # one training round's collector batch [num_envs, train_every / num_envs]
     t_env = args.train_every // args.num_envs

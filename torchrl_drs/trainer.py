@@ -273,6 +273,37 @@ def evaluate(
     return out
 
 
+def discriminator_step(
+    loss: DiscriminatorLoss,
+    optimizer: torch.optim.Optimizer,
+    buffers: StageBuffers,
+    batch_size: int,
+) -> TensorDictBase | None:
+    """One discriminator step for every head still training (DRS_SPEC §3); ``None`` if there is none.
+
+    Raises :class:`FloatingPointError` before stepping when the loss is not finite.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> disc = StageDiscriminator(2, 1)
+        >>> buffers = StageBuffers(1)
+        >>> _ = buffers.add_demos(TensorDict(next=TensorDict(observation=torch.ones(4, 2)), batch_size=[4]))
+        >>> discriminator_step(DiscriminatorLoss(disc), torch.optim.Adam(disc.parameters()), buffers, 8) is None
+        True
+    """
+    disc = loss.discriminator
+    if bool(disc.done.all()) or not bool(buffers.has_data().any()):
+        return None
+    out = loss(buffers.sample(batch_size))
+    if not torch.isfinite(out["loss_discriminator"]):
+        raise FloatingPointError("non-finite loss_discriminator")
+    optimizer.zero_grad(set_to_none=True)
+    out["loss_discriminator"].backward()
+    optimizer.step()
+    return out
+
+
 # ----------------------------------------------------------------------- logging
 class MetricsCSV:
     """One ``metrics.csv`` per run; on resume, rows after the restored step are dropped."""
@@ -567,17 +598,17 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
                     window.setdefault("train/sampled_reward", []).append(
                         float(sample["next", "reward"].mean())
                     )
-                    if (
-                        disc_loss is not None
-                        and not bool(disc.done.all())
-                        and stage_buffers.has_data().any()
-                    ):
-                        d = disc_loss(stage_buffers.sample(rcfg.disc.batch_size))
-                        stop_on_nonfinite("loss_discriminator", d["loss_discriminator"])
-                        disc_optim.zero_grad(set_to_none=True)
-                        d["loss_discriminator"].backward()
-                        disc_optim.step()
-                        for k in range(n_stages):
+                    if disc_loss is not None:
+                        try:
+                            d = discriminator_step(
+                                disc_loss, disc_optim, stage_buffers, rcfg.disc.batch_size
+                            )
+                        except FloatingPointError as err:
+                            save_now("last good state before a non-finite discriminator loss")
+                            raise NonFiniteError(
+                                f"{err} at env step {state.step}; the last good state is checkpointed in {ckpt_dir}."
+                            ) from err
+                        for k in range(n_stages) if d is not None else ():
                             if bool(d["active_heads"][k]):
                                 window.setdefault(f"disc/accuracy_head{k}", []).append(
                                     float(d["accuracy_per_head"][k])
