@@ -483,7 +483,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
     if learn_reward:
         stage_buffers = StageBuffers(n_stages, capacity=rcfg.disc.get("capacity"), device=device)
         disc_loss = DiscriminatorLoss(disc)
-        disc_optim = torch.optim.Adam(disc.parameters(), lr=rcfg.disc.lr)
+        disc_optim = torch.optim.Adam(disc.parameters(), lr=rcfg.disc.lr, fused=True)
         early_stop = HeadEarlyStop(
             n_stages, threshold=rcfg.disc.threshold, min_episodes=rcfg.disc.min_episodes
         )
