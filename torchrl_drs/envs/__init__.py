@@ -7,5 +7,6 @@ first :class:`ManiSkillEnv` is created, after
 
 from torchrl_drs.envs.maniskill import ManiSkillEnv, MissingAssetError
 from torchrl_drs.envs.navigation import NavigationEnv
+from torchrl_drs.envs.point_pick_place import PointPickPlaceEnv
 
-__all__ = ["ManiSkillEnv", "MissingAssetError", "NavigationEnv"]
+__all__ = ["ManiSkillEnv", "MissingAssetError", "NavigationEnv", "PointPickPlaceEnv"]
