@@ -36,7 +36,8 @@ from collections.abc import Sequence
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+
+from torchrl_drs.envs._torch_env import BatchedTorchEnv
 
 __all__ = [
     "ACTIONS",
@@ -218,7 +219,7 @@ def _next_cell(
     return torch.where(blocked, agent_xy, cand)
 
 
-class NavigationEnv(EnvBase):
+class NavigationEnv(BatchedTorchEnv):
     """Batched two-room grid navigation (DrS appendix G.1), in pure torch.
 
     ``num_envs`` independent episodes are stepped at once. At reset the agent is
@@ -374,16 +375,7 @@ class NavigationEnv(EnvBase):
         )
         self.action_spec = Categorical(len(ACTIONS), shape=b, dtype=torch.int64, device=device)
         self.reward_spec = Unbounded(shape=(*b, 1), dtype=torch.float32, device=device)
-        self.done_spec = Composite(
-            done=Categorical(2, shape=(*b, 1), dtype=torch.bool, device=device),
-            terminated=Categorical(2, shape=(*b, 1), dtype=torch.bool, device=device),
-            truncated=Categorical(2, shape=(*b, 1), dtype=torch.bool, device=device),
-            shape=b,
-            device=device,
-        )
-
-        self._gen = torch.Generator(device=device)
-        self._set_seed(seed)
+        self._init_batched(num_envs, device, seed)
         # A valid placeholder state until the first reset, drawn without the generator so
         # that ``set_seed(s)`` then ``reset()`` replays ``NavigationEnv(seed=s).reset()``.
         self._agent = self._bottom_cells[:1].repeat(num_envs)  # flat cells
@@ -474,20 +466,6 @@ class NavigationEnv(EnvBase):
             "success": self._agent == self._goal,
         }
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
-        mask = None
-        if tensordict is not None:
-            reset = tensordict.get("_reset", None)
-            if reset is not None:
-                mask = reset.reshape(self.batch_size).to(device=self.device, dtype=torch.bool)
-        self._resample(mask)
-        out = self._output()
-        not_done = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
-        out["done"] = not_done
-        out["terminated"] = not_done.clone()
-        out["truncated"] = not_done.clone()
-        return TensorDict(out, batch_size=self.batch_size, device=self.device)
-
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
         if action.shape != self.batch_size:
@@ -510,8 +488,3 @@ class NavigationEnv(EnvBase):
             "done": terminated | truncated,
         }
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
-
-    def _set_seed(self, seed: int | None) -> None:
-        if seed is None:  # a fresh, non-reproducible seed from torch's global generator
-            seed = int(torch.empty((), dtype=torch.int64).random_())
-        self._gen.manual_seed(int(seed))

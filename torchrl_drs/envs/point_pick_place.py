@@ -92,7 +92,8 @@ from typing import Any
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
-from torchrl.envs import EnvBase
+
+from torchrl_drs.envs._torch_env import BatchedTorchEnv
 
 __all__ = [
     "ARENA",
@@ -206,7 +207,7 @@ def scripted_action(
     return torch.cat([move, grip_cmd], -1)
 
 
-class PointPickPlaceEnv(EnvBase):
+class PointPickPlaceEnv(BatchedTorchEnv):
     """Batched 2D point pick-and-place (three stages: grasped, placed, success), in pure torch.
 
     ``num_envs`` independent episodes are stepped at once. Dynamics, start
@@ -371,16 +372,7 @@ class PointPickPlaceEnv(EnvBase):
         )
         self.action_spec = Bounded(-1.0, 1.0, shape=(*b, 3), dtype=torch.float32, device=device)
         self.reward_spec = Unbounded(shape=(*b, 1), dtype=torch.float32, device=device)
-        self.done_spec = Composite(
-            done=Categorical(2, shape=(*b, 1), dtype=torch.bool, device=device),
-            terminated=Categorical(2, shape=(*b, 1), dtype=torch.bool, device=device),
-            truncated=Categorical(2, shape=(*b, 1), dtype=torch.bool, device=device),
-            shape=b,
-            device=device,
-        )
-
-        self._gen = torch.Generator(device=device)
-        self._set_seed(seed)
+        self._init_batched(num_envs, device, seed)
         # A valid placeholder state until the first reset, drawn without the generator so
         # that ``set_seed(s)`` then ``reset()`` replays ``PointPickPlaceEnv(seed=s).reset()``.
         f32 = {"dtype": torch.float32, "device": device}
@@ -540,20 +532,10 @@ class PointPickPlaceEnv(EnvBase):
         reward = torch.where(success, 5.0, reward)
         return reward.div_(5.0).unsqueeze(-1)
 
-    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
-        mask = None
-        if tensordict is not None:
-            reset = tensordict.get("_reset", None)
-            if reset is not None:
-                mask = reset.reshape(self.batch_size).to(device=self.device, dtype=torch.bool)
-        self._resample(mask)
+    def _reset_output(self) -> dict[str, torch.Tensor]:
         out = self._output()
-        out.pop("_dense", None)
-        not_done = torch.zeros(self.num_envs, 1, dtype=torch.bool, device=self.device)
-        out["done"] = not_done
-        out["terminated"] = not_done.clone()
-        out["truncated"] = not_done.clone()
-        return TensorDict(out, batch_size=self.batch_size, device=self.device)
+        out.pop("_dense", None)  # the dense reward is a step output, not an observation
+        return out
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = tensordict.get("action")
@@ -590,11 +572,6 @@ class PointPickPlaceEnv(EnvBase):
         out["truncated"] = truncated
         out["done"] = terminated | truncated
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
-
-    def _set_seed(self, seed: int | None) -> None:
-        if seed is None:  # a fresh, non-reproducible seed from torch's global generator
-            seed = int(torch.empty((), dtype=torch.int64).random_())
-        self._gen.manual_seed(int(seed))
 
     def __repr__(self) -> str:
         return (
