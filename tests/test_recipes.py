@@ -235,3 +235,19 @@ def test_non_finite_loss_stops_after_checkpoint(tmp_path):
         p.name for p in (tmp_path / "checkpoints").iterdir() if p.name.startswith("checkpoint-")
     ]
     assert len(saved) == 1
+
+
+def test_resume_can_extend_the_budget(tmp_path):
+    common = [
+        "task=navigation_train",
+        "algo=dqn",
+        "checkpoint.every=1600",
+        "eval.episodes=0",
+        "progress=false",
+    ]
+    run("drs-learn", *common, "total_steps=3200", f"hydra.run.dir={tmp_path}")
+    out = run("drs-learn", *common, "total_steps=4800", "resume=true", f"hydra.run.dir={tmp_path}")
+    assert (
+        "at env step 3200" in out.stdout and "keeping the saved replay capacity 3200" in out.stdout
+    )
+    assert int(read_metrics(tmp_path)[-1]["step"]) == 4800

@@ -34,7 +34,7 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
-from torchrl.checkpoint import Checkpoint, GlobalRNGState, RunCheckpointer
+from torchrl.checkpoint import Checkpoint, GlobalRNGState, RunCheckpointer, resolve_checkpoint_path
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.envs import EnvBase, TransformedEnv
@@ -473,6 +473,16 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
         algo_kwargs["eps_steps"] = max(1, int(algo.eps_fraction * cfg.total_steps))
     agent = make_agent(algo_kwargs, obs_dim, env.action_spec_unbatched, device=device)
     buffer_size = int(algo.get("buffer_size") or cfg.total_steps)
+    if resume_path is not None:
+        # The replay storage is restored as saved: keep its capacity even when the resumed
+        # run extends total_steps (beyond it the buffer overwrites its oldest rows).
+        saved = Checkpoint.read_component(resolve_checkpoint_path(resume_path), "config")
+        saved_size = int(saved["algo"].get("buffer_size") or saved["total_steps"])
+        if saved_size != buffer_size:
+            print(
+                f"[drs] resume: keeping the saved replay capacity {saved_size} (config asks {buffer_size})"
+            )
+            buffer_size = saved_size
     rb = ReplayBuffer(
         storage=LazyTensorStorage(buffer_size, device=device), batch_size=algo.batch_size
     )
@@ -490,8 +500,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
 
     state = _RunState()
     components: dict[str, Any] = {
-        "loss": agent.loss,
-        "optimizer": agent.optimizer,
+        **agent.checkpoint_components(),
         "replay_buffer": rb,
         "run_state": state,
         "rng": GlobalRNGState(),
