@@ -242,6 +242,7 @@ def test_resume_can_extend_the_budget(tmp_path):
         "task=navigation_train",
         "algo=dqn",
         "checkpoint.every=1600",
+        "log_every=800",
         "eval.episodes=0",
         "progress=false",
     ]
@@ -251,6 +252,5 @@ def test_resume_can_extend_the_budget(tmp_path):
         "at env step 3200" in out.stdout and "keeping the saved replay capacity 3200" in out.stdout
     )
     steps = [int(r["step"]) for r in read_metrics(tmp_path)]
-    assert (
-        steps == sorted(set(steps)) and 4000 <= steps[-1] <= 4800
-    )  # logged on past the old budget
+    assert steps == sorted(set(steps))
+    assert steps[-1] == 4800  # the curve goes on past the old budget
