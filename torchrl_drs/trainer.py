@@ -216,10 +216,10 @@ class EpisodeTracker:
         self._done_max: list[torch.Tensor] = []
         self._done_ret: list[torch.Tensor] = []
 
-    def update(self, batch: TensorDictBase, reward: torch.Tensor | None = None) -> None:
+    def update(self, batch: TensorDictBase) -> None:
         stage = batch["next", "stage"].squeeze(-1).long().cpu()
         done = batch["next", "done"].squeeze(-1).cpu()
-        rew = (batch["next", "reward"] if reward is None else reward).squeeze(-1).float().cpu()
+        rew = batch["next", "reward"].squeeze(-1).float().cpu()
         for t in range(stage.shape[1]):  # a loop over the (few) time steps, batched over envs
             self._max = torch.maximum(self._max, stage[:, t])
             self._ret = self._ret + rew[:, t]
@@ -588,8 +588,9 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
             state.step += batch.numel()
             agent.set_env_steps(state.step)
             rb.extend(batch.reshape(-1))
-            env_reward = batch["next", "reward"]
-            tracker.update(batch, env_reward)
+            tracker.update(
+                batch
+            )  # the env's own reward (the learned one is applied at sample time)
             if stage_buffers is not None:
                 early_stop.update(stage_buffers.extend(batch))
             if state.step >= algo.learning_starts:
