@@ -93,7 +93,9 @@ class DQNAgent(nn.Module):
         )
         self.loss.make_value_estimator(gamma=gamma)
         self.target_updater = SoftUpdate(self.loss, tau=tau)
-        self.optimizer = torch.optim.Adam(self.loss.parameters(), lr=lr, fused=True)  # faster on CPU
+        self.optimizer = torch.optim.Adam(
+            self.loss.parameters(), lr=lr, fused=True
+        )  # faster on CPU
 
     @property
     def policy(self) -> TensorDictSequential:
