@@ -2,6 +2,7 @@
 defaults:
   - base
   - task: pick_cube
+  - objects: null       # pick_place family only: objects=generated|ycb|egad
   - algo: sac
   - reward: drs
   - logger: csv

@@ -25,12 +25,12 @@ Runs go in parallel over ``--jobs`` processes (one torch thread each).
 from __future__ import annotations
 
 import argparse
-import csv
 import os
 import time
-from concurrent.futures import ProcessPoolExecutor
 from datetime import datetime
 from pathlib import Path
+
+from _experiment import plot_curves, read_eval, run_all, summary
 
 REWARDS = ("drs", "sparse", "stage_offset")
 
@@ -48,96 +48,6 @@ def _overrides(args: argparse.Namespace, phase: str, seed: int) -> list[str]:
         f"checkpoint.every={steps}",
         "progress=false",
     ]
-
-
-def _job(phase: str, overrides: list[str], run_dir: str) -> str:
-    os.environ.setdefault("OMP_NUM_THREADS", "1")
-    import torch
-    from hydra import compose, initialize_config_module
-
-    from torchrl_drs.trainer import train
-
-    torch.set_num_threads(1)
-    with initialize_config_module("torchrl_drs.conf", version_base=None):
-        cfg = compose(phase, overrides=overrides)
-    t0 = time.perf_counter()
-    train(cfg, run_dir)
-    return f"{run_dir} ({time.perf_counter() - t0:.0f} s)"
-
-
-def _curve(run_dir: Path) -> tuple[list[int], list[float]]:
-    steps, success = [], []
-    with (run_dir / "metrics.csv").open() as f:
-        for row in csv.DictReader(f):
-            if row.get("eval/success_rate"):
-                s = int(row["step"])
-                if steps and s == steps[-1]:  # the final evaluation repeats the last step
-                    success[-1] = float(row["eval/success_rate"])
-                    continue
-                steps.append(s)
-                success.append(float(row["eval/success_rate"]))
-    return steps, success
-
-
-def _summary(curves: dict[str, list[tuple[list[int], list[float]]]]) -> list[str]:
-    import torch
-
-    lines = []
-    some = next(iter(curves.values()))[0][0]
-    header = "| env steps on B | " + " | ".join(curves) + " |"
-    lines += [header, "|" + "---|" * (len(curves) + 1)]
-    for i, step in enumerate(some):
-        cells = []
-        for runs in curves.values():
-            v = torch.tensor([r[1][i] for r in runs if i < len(r[1])])
-            cells.append(f"{v.mean():.2f} +- {v.std(unbiased=False):.2f}")
-        lines.append(f"| {step} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        "| reward | final success | steps to 90% (per seed) | area under curve | largest drop after 90% |",
-        "|---|---|---|---|---|",
-    ]
-    for name, runs in curves.items():
-        finals = torch.tensor([r[1][-1] for r in runs])
-        to90 = [next((s for s, v in zip(*r, strict=True) if v >= 0.9), None) for r in runs]
-        auc = torch.tensor([sum(r[1]) / len(r[1]) for r in runs])
-        drops = []  # how far below 0.9 a seed falls after first reaching it
-        for _, vals in runs:
-            first = next((i for i, v in enumerate(vals) if v >= 0.9), None)
-            drops.append(0.0 if first is None else max(0.0, 0.9 - min(vals[first:])))
-        lines.append(
-            f"| {name} | {finals.mean():.2f} +- {finals.std(unbiased=False):.2f} | "
-            f"{', '.join('never' if s is None else str(s) for s in to90)} | {auc.mean():.2f} +- {auc.std(unbiased=False):.2f} | "
-            f"{', '.join(f'{d:.2f}' for d in drops)} |"
-        )
-    return lines
-
-
-def _plot_curves(curves, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import torch
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    for name, runs in curves.items():
-        n = min(len(r[1]) for r in runs)
-        steps = runs[0][0][:n]
-        v = torch.tensor([r[1][:n] for r in runs])
-        m, s = v.mean(0), v.std(0, unbiased=False)
-        ax.plot(steps, m, label=name)
-        ax.fill_between(steps, (m - s).clamp(0, 1), (m + s).clamp(0, 1), alpha=0.2)
-    ax.set_xlabel("env steps on map B")
-    ax.set_ylabel("greedy success rate")
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_title(
-        f"Navigation, reuse on map B (mean +- std, {len(next(iter(curves.values())))} seeds)"
-    )
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
 
 
 def _plot_reward_map(reward_path: Path, path: Path, goal: tuple[int, int] = (8, 13)) -> None:
@@ -200,48 +110,39 @@ def main(argv: list[str] | None = None) -> None:
         f"reuse {args.reuse_steps} steps on map B with {rewards}; {total} env steps over {args.jobs} processes"
     )
 
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        if "drs" in rewards:
-            learn = [
-                pool.submit(
-                    _job,
-                    "learn",
-                    ["task=navigation_train", "reward=drs", *_overrides(args, "learn", s)],
-                    str(out / f"learn-seed{s}"),
-                )
-                for s in seeds
-            ]
-            for f in learn:
-                print(f"  learned {f.result()}")
-        reuse = []
-        for name in rewards:
-            for s in seeds:
-                extra = (
+    learn = {
+        s: (
+            ["task=navigation_train", "reward=drs", *_overrides(args, "learn", s)],
+            out / f"learn-seed{s}",
+        )
+        for s in seeds
+        if "drs" in rewards
+    }
+    reuse = [
+        (
+            s if name == "drs" else None,
+            [
+                "task=navigation_test",
+                f"reward={name}",
+                *(
                     [f"reward.checkpoint={out / f'learn-seed{s}' / 'reward.pt'}"]
                     if name == "drs"
                     else []
-                )
-                reuse.append(
-                    pool.submit(
-                        _job,
-                        "reuse",
-                        [
-                            "task=navigation_test",
-                            f"reward={name}",
-                            *extra,
-                            *_overrides(args, "reuse", s),
-                        ],
-                        str(out / f"reuse-{name}-seed{s}"),
-                    )
-                )
-        for f in reuse:
-            print(f"  reused {f.result()}")
+                ),
+                *_overrides(args, "reuse", s),
+            ],
+            out / f"reuse-{name}-seed{s}",
+        )
+        for name in rewards
+        for s in seeds
+    ]
+    run_all(args.jobs, learn, reuse)
 
-    curves = {name: [_curve(out / f"reuse-{name}-seed{s}") for s in seeds] for name in rewards}
-    lines = _summary(curves)
+    curves = {name: [read_eval(out / f"reuse-{name}-seed{s}") for s in seeds] for name in rewards}
+    lines = summary(curves, threshold=0.9, steps_label="env steps on B")
     (out / "results.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
-    _plot_curves(curves, out / "curves.png")
+    plot_curves(curves, out / "curves.png", "Navigation, reuse on map B", "env steps on map B")
     if "drs" in rewards:
         _plot_reward_map(out / "learn-seed0" / "reward.pt", out / "reward_map.png")
     print(

@@ -1,8 +1,10 @@
-"""Demonstrations: the reference implementation's .pkl format, read without running code."""
+"""Demonstrations: the reference implementation's .pkl format (read without running code) and
+ManiSkill's .h5 trajectories (replayed into the training observation layout)."""
 
 from __future__ import annotations
 
 import io
+import json
 import os
 import pickle
 from pathlib import Path
@@ -12,7 +14,7 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-__all__ = ["UnsafePickleError", "load_reference_demos", "restricted_load"]
+__all__ = ["UnsafePickleError", "load_maniskill_demos", "load_reference_demos", "restricted_load"]
 
 # The only globals a pickle of plain numpy arrays needs (numpy 1 and numpy 2 names).
 _ALLOWED_GLOBALS = {
@@ -124,3 +126,158 @@ def load_reference_demos(path: str | os.PathLike) -> TensorDict:
         episode=torch.cat(episodes),
         batch_size=obs.shape[:1],
     )
+
+
+def load_maniskill_demos(
+    path: str | os.PathLike,
+    indicators: dict[str, str],
+    success_key: str = "success",
+    *,
+    atol: float = 1e-3,
+    env_overrides: dict[str, Any] | None = None,
+) -> TensorDict:
+    """Replays a ManiSkill trajectory file (``.h5`` + ``.json``) into the training layout.
+
+    The observations must be state observations (``obs_mode="state"``, as in
+    training). The stage indicators come from each trajectory's ``info/<key>`` datasets
+    ([T+1], reset first), which ``drs-demos`` writes. ManiSkill's own files (e.g. its
+    motion-planning demos) lack them: those episodes are replayed on the CPU simulator
+    (reset with the recorded arguments, set to the recorded first env state, the
+    recorded actions stepped) to read the info entries; a replay whose observations
+    drift from the recorded ones by more than ``atol`` raises (contact-rich replays on
+    PhysX CPU are not always reproducible). Either way the rows pass through
+    :class:`~torchrl_drs.stages.StageIndicatorTransform` (the trainer's own), so
+    observations carry the same appended indicators as in training.
+
+    Args:
+        path: the ``.h5`` file (its ``.json`` beside it).
+        indicators (dict): stage name -> info key, in stage order (the task config's).
+        success_key (str): the success info key. Defaults to ``"success"``.
+        atol (float): largest allowed |replayed - recorded| observation difference.
+        env_overrides (dict, optional): env kwargs replacing the recorded ones.
+
+    Returns:
+        a TensorDict with a row per transition: ``"observation"``, ``"action"``,
+        ``"stage"``, ``("next", "observation")``, ``("next", "stage")``,
+        ``("next", success_key)``, and ``"episode"``.
+
+    Examples:
+        >>> demos = load_maniskill_demos("demos/pick_place_train.h5",
+        ...     {"grasped": "is_grasped", "placed": "is_obj_placed"})  # doctest: +SKIP
+    """
+    import gymnasium as gym
+    import h5py
+
+    from torchrl_drs.envs.maniskill import _import_maniskill
+    from torchrl_drs.stages import StageIndicatorTransform
+
+    path = Path(path)
+    meta_path = path.with_suffix(".json")
+    for p in (path, meta_path):
+        if not p.is_file():
+            raise FileNotFoundError(
+                f"ManiSkill demos: {str(p)!r} does not exist (a trajectory is an .h5 file "
+                "with a .json of the same name beside it)."
+            )
+    meta = json.loads(meta_path.read_text())
+    env_info = meta.get("env_info", {})
+    env_id = env_info.get("env_id")
+    _import_maniskill()
+    from mani_skill.utils.registration import REGISTERED_ENVS
+
+    if env_id not in REGISTERED_ENVS:
+        raise ValueError(
+            f"{str(meta_path)!r}: env_info.env_id={env_id!r} is not a ManiSkill env here; "
+            "expected the id of a registered ManiSkill3 env."
+        )
+    kwargs = dict(env_info.get("env_kwargs", {}))
+    kwargs.update(num_envs=1, sim_backend="physx_cpu", render_backend="none", render_mode=None)
+    kwargs.update(env_overrides or {})
+    if env_info.get("max_episode_steps"):
+        kwargs["max_episode_steps"] = env_info["max_episode_steps"]
+    env: Any = None
+    stages = StageIndicatorTransform(indicators, success_key=success_key)
+    keys = [*indicators.values(), success_key]
+
+    def step_td(obs: torch.Tensor, info: dict[str, Any]) -> TensorDict:
+        td = TensorDict(observation=obs.reshape(1, -1).float(), batch_size=[1])
+        for k in keys:
+            td.set(k, torch.as_tensor(info[k]).reshape(1).bool())
+        return stages(td)
+
+    rows = []
+    try:
+        with h5py.File(path, "r") as f:
+            for i, ep in enumerate(meta.get("episodes", [])):
+                traj = f[f"traj_{ep['episode_id']}"]
+                actions = torch.as_tensor(np.asarray(traj["actions"]), dtype=torch.float32)
+                recorded = np.asarray(traj["obs"]) if "obs" in traj else None
+                if recorded is not None and recorded.ndim != 2:
+                    raise ValueError(
+                        f"{str(path)!r} episode {ep['episode_id']}: obs has shape "
+                        f"{recorded.shape}; expected flat state observations [T+1, D] "
+                        "(record with obs_mode='state')."
+                    )
+                if recorded is not None and "info" in traj and all(k in traj["info"] for k in keys):
+                    obs_all = torch.as_tensor(recorded, dtype=torch.float32)
+                    td = TensorDict(observation=obs_all, batch_size=obs_all.shape[:1])
+                    for k in keys:
+                        td.set(k, torch.as_tensor(np.asarray(traj["info"][k])).bool())
+                    rows.append(_rows(stages(td), actions, i, success_key))
+                    continue
+                if env is None:
+                    env = gym.make(env_id, **kwargs)
+                    base = env.unwrapped
+                env.reset(**ep.get("reset_kwargs", {}))
+                if "env_states" in traj:
+                    from mani_skill.trajectory.utils import index_dict
+
+                    base.set_state_dict(_to_torch(index_dict(traj["env_states"], 0)))
+                obs, info = base.get_obs(), base.get_info()
+                tds = [step_td(obs, info)]
+                for a in actions:
+                    obs, _, _, _, info = env.step(a.reshape(1, -1))
+                    tds.append(step_td(obs, info))
+                seq = torch.cat([td for td in tds])
+                if recorded is not None:
+                    raw = seq["observation"][:, : recorded.shape[-1]]
+                    err = float((raw - torch.as_tensor(recorded, dtype=torch.float32)).abs().max())
+                    if err > atol:
+                        raise ValueError(
+                            f"{str(path)!r} episode {ep['episode_id']}: the replay drifts from "
+                            f"the recorded observations by {err:.3g} (> atol={atol}). The file "
+                            "was recorded with another simulator version or settings."
+                        )
+                rows.append(_rows(seq, actions, i, success_key))
+    finally:
+        if env is not None:
+            env.close()
+    if not rows:
+        raise ValueError(f"{str(path)!r}: the trajectory file holds no episodes.")
+    return torch.cat(rows)
+
+
+def _rows(seq: TensorDict, actions: torch.Tensor, episode: int, success_key: str) -> TensorDict:
+    """Transitions from one episode's T+1 steps (observations with indicators, stages)."""
+    n = len(actions)
+    if seq.shape[0] != n + 1:
+        raise ValueError(f"demo episode {episode}: {seq.shape[0]} observations for {n} actions.")
+    return TensorDict(
+        observation=seq["observation"][:-1],
+        stage=seq["stage"][:-1],
+        action=actions,
+        episode=torch.full((n,), episode, dtype=torch.long),
+        next=TensorDict(
+            observation=seq["observation"][1:],
+            stage=seq["stage"][1:],
+            **{success_key: seq[success_key][1:].reshape(-1, 1)},
+            batch_size=[n],
+        ),
+        batch_size=[n],
+    )
+
+
+def _to_torch(d: Any) -> Any:
+    if isinstance(d, dict):
+        return {k: _to_torch(v) for k, v in d.items()}
+    return torch.as_tensor(np.asarray(d))[None]

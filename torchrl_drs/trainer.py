@@ -143,7 +143,18 @@ def validate_config(cfg: DictConfig) -> None:
         raise _bad(
             "demos",
             cfg.demos,
-            "an existing demo file (.pkl of the reference format, or .pt TensorDict)",
+            "an existing demo file (.pkl of the reference format, ManiSkill .h5 "
+            "trajectory, or .pt TensorDict)",
+        )
+    if (
+        cfg.task.env.get("objects") is not None
+        and cfg.task.env.get("env_id") != "PickSingleObject-v1"
+    ):
+        raise _bad(
+            "objects",
+            cfg.task.env.objects,
+            "no object set: this task has a fixed scene",
+            f"objects= applies to the pick_place_* tasks only; drop it for task={cfg.task.name}.",
         )
     for key in ("every", "episodes"):
         v = cfg.eval.get(key)
@@ -382,11 +393,15 @@ class _RunState:
             setattr(self, k, int(v))
 
 
-def _load_demos(path: str, obs_dim: int) -> TensorDictBase:
-    from torchrl_drs.demos import load_reference_demos
+def _load_demos(path: str, obs_dim: int, cfg: DictConfig) -> TensorDictBase:
+    from torchrl_drs.demos import load_maniskill_demos, load_reference_demos
 
     if path.endswith(".pkl"):
         demos = load_reference_demos(path)
+    elif path.endswith(".h5"):
+        demos = load_maniskill_demos(
+            path, _indicators(cfg), success_key=cfg.task.get("success_key", "success")
+        )
     else:
         from tensordict import TensorDict
 
@@ -528,7 +543,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
         print(f"[drs] resumed from {checkpointer.resume_path} at env step {state.step}")
         env.set_seed(cfg.seed + 7919 * state.resumes)
     elif learn_reward and cfg.get("demos"):
-        n = stage_buffers.add_demos(_load_demos(str(cfg.demos), obs_dim))
+        n = stage_buffers.add_demos(_load_demos(str(cfg.demos), obs_dim, cfg))
         print(f"[drs] {n} demo states -> stage buffer B_{n_stages}")
     metrics_csv = MetricsCSV(
         run_dir / "metrics.csv", resume_step=state.step if resume_path else None

@@ -80,6 +80,8 @@ def _import_maniskill() -> None:
     ensure_vulkan_icd()  # before SAPIEN creates its render device
     import mani_skill.envs  # noqa: F401  (registers the envs)
 
+    import torchrl_drs.envs.pick_place  # noqa: F401  (registers ours: PickSingleObject-v1)
+
 
 def _resolve_sim_backend(sim_backend: str, num_envs: int) -> tuple[str, bool]:
     """Returns (ManiSkill sim_backend string, is_gpu)."""

@@ -1,0 +1,236 @@
+"""The pick-and-place family on real ManiSkill3 (CPU): object sets, stages, demos, recipes."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+import torch
+from hydra import compose, initialize_config_module
+
+from torchrl_drs.envs.objects import MAX_HALF_WIDTH, generate_object_set, load_object_set
+from torchrl_drs.trainer import ConfigError, validate_config
+
+pp = pytest.importorskip("torchrl_drs.envs.pick_place")  # imports ManiSkill (Vulkan set up)
+
+from test_recipes import read_metrics, run  # noqa: E402
+
+
+def _files(folder: Path) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(folder)): p.read_bytes() for p in sorted(folder.rglob("*")) if p.is_file()
+    }
+
+
+@pytest.mark.parametrize("name", ["primitives", "convex"])
+def test_generated_sets_are_deterministic_and_graspable(tmp_path, name):
+    a = generate_object_set(name, root=tmp_path / "a")
+    b = generate_object_set(name, root=tmp_path / "b")
+    assert _files(a) == _files(b)  # byte-identical from the same seed
+    assert generate_object_set(name, root=tmp_path / "a") == a  # cached: found again
+    table = load_object_set(a)
+    assert len(table) == (80 if name == "primitives" else 256)
+    import trimesh
+
+    for model_id, meta in table.items():
+        mesh = trimesh.load(a / "models" / model_id / "collision.ply")
+        assert mesh.is_watertight and mesh.volume > 0
+        assert np.linalg.norm(mesh.vertices[:, :2], axis=1).max() <= MAX_HALF_WIDTH + 1e-6
+        height = mesh.bounds[1, 2] - mesh.bounds[0, 2]
+        assert 0.02 <= height <= 0.08, (model_id, height)
+        assert np.allclose(meta["bbox"]["min"], mesh.bounds[0], atol=1e-6)
+        assert 300 <= meta["density"] <= 1500
+    if name == "primitives":
+        kinds = {k.split("-")[1] for k in table}
+        assert kinds == {"box", "cylinder", "capsule", "sphere"}
+
+
+def test_train_and_test_sets_are_disjoint(tmp_path):
+    train = generate_object_set("primitives", root=tmp_path)
+    test = generate_object_set("convex", root=tmp_path)
+    assert not set(load_object_set(train)) & set(load_object_set(test))
+    meshes = lambda d: {p.read_bytes() for p in d.rglob("collision.ply")}  # noqa: E731
+    assert not meshes(train) & meshes(test)
+
+
+def test_object_set_errors(tmp_path, monkeypatch):
+    with pytest.raises(ValueError, match="objects must be one of"):
+        pp.object_set("shapenet", "train")
+    with pytest.raises(ValueError, match="no held-out test objects"):
+        pp.object_set("ycb", "test")
+    import mani_skill
+
+    monkeypatch.setattr(mani_skill, "ASSET_DIR", tmp_path)  # an empty asset folder
+    with pytest.raises(FileNotFoundError, match="download_asset ycb"):
+        pp.object_set("ycb", "train")
+    with pytest.raises(FileNotFoundError, match="mani_skill2_egad"):
+        pp.object_set("egad", "test")
+    objs = pp.object_set("generated", "train", cache=str(tmp_path), n=4)
+    with pytest.raises(ValueError, match="model_ids"):
+        objs.select(["prim-box-000", "not-a-model"])
+
+
+def _rollout(split: str, seed: int) -> tuple[dict[str, int], list[int]]:
+    import gymnasium as gym
+
+    env = gym.make(
+        pp.ENV_ID,
+        num_envs=1,
+        obs_mode="state",
+        control_mode="pd_ee_delta_pos",
+        render_backend="none",
+        sim_backend="physx_cpu",
+        split=split,
+    )
+    base = env.unwrapped
+    _, info = env.reset(seed=seed)
+    phase, first, stages = np.asarray(0), {}, []
+    keys = ["is_grasped", "is_obj_placed", "success"]
+    from torchrl_drs import stage_index
+
+    for t in range(100):
+        action, phase = pp.scripted_action(base, phase)
+        _, _, terminated, _, info = env.step(action)
+        ind = torch.tensor([bool(info[k][0]) for k in keys])
+        stages.append(int(stage_index(ind)))
+        for k in keys:
+            if ind[keys.index(k)] and k not in first:
+                first[k] = t
+        if terminated[0]:
+            break
+    env.close()
+    return first, stages
+
+
+@pytest.mark.parametrize("split,seed", [("train", 0), ("train", 1), ("test", 1), ("test", 2)])
+def test_scripted_rollout_fires_stages_in_order(split, seed):
+    first, stages = _rollout(split, seed)
+    assert set(first) == {"is_grasped", "is_obj_placed", "success"}, first
+    assert first["is_grasped"] < first["is_obj_placed"] <= first["success"], first
+    assert stages[first["is_grasped"]] >= 1 and stages[first["is_obj_placed"]] >= 2
+    assert stages[-1] == 3 and max(stages[: first["is_grasped"]], default=0) == 0
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory) -> tuple[Path, dict[str, float]]:
+    out = tmp_path_factory.mktemp("demos") / "pick_place_train.h5"
+    stats = pp.make_demos(3, out, verbose=False)
+    return out, stats
+
+
+def test_demos_generate_in_maniskill_format_and_convert(demos):
+    from torchrl_drs.demos import load_maniskill_demos
+
+    path, stats = demos
+    assert stats["demos"] == 3 and stats["success_rate"] > 0
+    meta = json.loads(path.with_suffix(".json").read_text())
+    assert meta["env_info"]["env_id"] == pp.ENV_ID and len(meta["episodes"]) == 3
+    assert all(ep["success"] for ep in meta["episodes"])
+    td = load_maniskill_demos(path, pp.INDICATORS)
+    assert td["episode"].unique().tolist() == [0, 1, 2]
+    with h5py.File(path) as f:
+        recorded = torch.as_tensor(np.asarray(f["traj_0"]["obs"]), dtype=torch.float32)
+    ep0 = td[td["episode"] == 0]
+    assert ep0["next", "observation"].shape[-1] == recorded.shape[-1] + 2  # + grasped, placed
+    assert torch.equal(ep0["next", "observation"][:, :-2], recorded[1:])
+    assert ep0["next", "stage"][-1].item() == 3 and ep0["next", "success"][-1].item()
+    assert ep0["stage"][0].item() in (0, 2)  # a start can already be "placed" (goal at the object)
+    # the appended indicator columns are the monotone closure of the stage
+    stage = td["next", "stage"].squeeze(-1)
+    assert torch.equal(td["next", "observation"][:, -2], (stage >= 1).float())
+    assert torch.equal(td["next", "observation"][:, -1], (stage >= 2).float())
+
+
+def test_demos_without_indicators_are_replayed(demos, tmp_path):
+    """ManiSkill's own files have no info entries: the loader replays them on the simulator."""
+    from torchrl_drs.demos import load_maniskill_demos
+
+    path, _ = demos
+    copy = tmp_path / "plain.h5"
+    shutil.copy(path, copy)
+    meta = json.loads(path.with_suffix(".json").read_text())
+    meta["episodes"] = meta["episodes"][:1]
+    copy.with_suffix(".json").write_text(json.dumps(meta))
+    with h5py.File(copy, "a") as f:
+        del f["traj_0"]["info"]
+    replayed = load_maniskill_demos(copy, pp.INDICATORS)
+    stored = load_maniskill_demos(path, pp.INDICATORS)
+    ep0 = stored[stored["episode"] == 0]
+    assert torch.allclose(replayed["next", "observation"], ep0["next", "observation"], atol=1e-3)
+    assert torch.equal(replayed["next", "stage"], ep0["next", "stage"])
+
+
+def _cfg(phase: str, *overrides: str):
+    with initialize_config_module("torchrl_drs.conf", version_base=None):
+        return compose(phase, overrides=list(overrides))
+
+
+def test_objects_group_selects_the_set():
+    assert _cfg("learn", "task=pick_place_train").task.env.objects == "generated"
+    ycb = _cfg("learn", "task=pick_place_train", "objects=ycb").task.env
+    assert ycb.objects == "ycb" and list(ycb.model_ids) == list(pp.YCB_TRAIN_IDS)
+    assert _cfg("reuse", "task=pick_place_test", "objects=egad").task.env.split == "test"
+    with pytest.raises(ConfigError, match="objects"):
+        validate_config(_cfg("learn", "task=navigation_train", "objects=generated"))
+
+
+SMALL = [
+    "algo.num_envs=4",
+    "algo.train_every=32",
+    "algo.utd=0.125",
+    "algo.batch_size=64",
+    "algo.hidden=32",
+    "algo.depth=2",
+    "algo.learning_starts=300",
+    "reward.disc.batch_size=64",
+    "log_every=400",
+    "eval.every=800",
+    "eval.episodes=2",
+    "eval.num_envs=2",
+    "task.env.max_episode_steps=50",
+    "progress=false",
+]
+
+
+def test_learn_then_reuse_on_test_objects(demos, tmp_path):
+    path, _ = demos
+    learn_dir = tmp_path / "learn"
+    proc = run(
+        "drs-learn",
+        "task=pick_place_train",
+        *SMALL,
+        f"demos={path}",
+        "total_steps=1600",
+        f"hydra.run.dir={learn_dir}",
+        timeout=600,
+    )
+    assert "demo states -> stage buffer B_3" in proc.stdout
+    rows = read_metrics(learn_dir)
+    assert {"train/reach_grasped", "train/reach_placed", "eval/success_rate"} <= set(rows[0])
+    trained = [r for r in rows if r.get("disc/accuracy_head2")]
+    assert trained and int(trained[-1]["disc/buffer3"]) > 0
+    from torchrl_drs import load_reward
+
+    _, meta = load_reward(learn_dir / "reward.pt")
+    assert meta["n_stages"] == 3 and meta["indicator_names"] == ["grasped", "placed"]
+
+    reuse_dir = tmp_path / "reuse"
+    run(
+        "drs-reuse",
+        "task=pick_place_test",
+        *SMALL,
+        f"reward.checkpoint={learn_dir / 'reward.pt'}",
+        "total_steps=800",
+        f"hydra.run.dir={reuse_dir}",
+        timeout=600,
+    )
+    sampled = [
+        float(r["train/sampled_reward"])
+        for r in read_metrics(reuse_dir)
+        if r.get("train/sampled_reward")
+    ]
+    assert sampled and all(-2 - 1 / 9 - 1e-6 <= x <= -1 for x in sampled)  # K=3: [-2-1/9, -1]
