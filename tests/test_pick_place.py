@@ -44,6 +44,16 @@ def test_generated_sets_are_deterministic_and_graspable(tmp_path, name):
         assert 0.02 <= height <= 0.08, (model_id, height)
         assert np.allclose(meta["bbox"]["min"], mesh.bounds[0], atol=1e-6)
         assert 300 <= meta["density"] <= 1500
+    # every collision file loads through the loader ManiSkill's YCB builder uses
+    import sapien
+
+    material = sapien.physx.get_default_material()
+    for model_id in table:
+        file = str(a / "models" / model_id / "collision.ply")
+        shapes = sapien.physx.PhysxCollisionShapeConvexMesh.load_multiple(
+            filename=file, scale=[1, 1, 1], material=material
+        )
+        assert len(shapes) == 1
     if name == "primitives":
         kinds = {k.split("-")[1] for k in table}
         assert kinds == {"box", "cylinder", "capsule", "sphere"}
@@ -234,3 +244,21 @@ def test_learn_then_reuse_on_test_objects(demos, tmp_path):
         if r.get("train/sampled_reward")
     ]
     assert sampled and all(-2 - 1 / 9 - 1e-6 <= x <= -1 for x in sampled)  # K=3: [-2-1/9, -1]
+
+
+def test_dense_baseline_is_maniskills_own_reward():
+    """reward=dense reads ManiSkill's normalised dense reward of the same env."""
+    from torchrl_drs.envs import ManiSkillEnv
+
+    env = ManiSkillEnv(
+        pp.ENV_ID, 2, control_mode="pd_ee_delta_pos", reward_mode="normalized_dense", seed=0
+    )
+    td = env.rollout(5)
+    reward = td["next", "reward"]
+    # reaching term 1 - tanh(5 d) alone: in (0, 1/6] before any grasp, never exactly 0
+    assert reward.shape == (2, 5, 1) and (reward > 0).all() and (reward <= 1).all()
+    base = env._subs[0].base
+    d = (base.obj.pose.p - base.agent.tcp.pose.p).norm(dim=-1)
+    expected = (1 - torch.tanh(5 * d)) / 6  # ManiSkill's formula, not grasped
+    assert torch.allclose(reward[0, -1], expected.float(), atol=1e-5)
+    env.close()

@@ -49,7 +49,7 @@ OBJECT_SETS: dict[str, tuple[str, int, int]] = {
     "primitives": ("primitives", 80, 0),
     "convex": ("convex", 256, 1),
 }
-_VERSION = 3  # bump when the generator changes: the cache key includes it
+_VERSION = 4  # bump when the generator changes: the cache key includes it
 INFO_FILE = "info_pick_v0.json"
 
 
@@ -159,7 +159,9 @@ def generate_object_set(
         density = float(rng.uniform(300.0, 1500.0))
         out = tmp / "models" / model_id
         out.mkdir(parents=True)
-        mesh.export(out / "collision.ply")
+        # ASCII: SAPIEN's reader of trimesh's binary PLY crashed (segfault) on 2 of 256
+        # convex shapes in load_multiple; the same meshes as ASCII PLY or OBJ load fine.
+        mesh.export(out / "collision.ply", encoding="ascii")
         mesh.export(out / "textured.obj")
         info[model_id] = {
             "bbox": {"min": mesh.bounds[0].tolist(), "max": mesh.bounds[1].tolist()},

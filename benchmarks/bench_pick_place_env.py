@@ -1,0 +1,81 @@
+"""Env-steps/s of the pick-and-place family (``PickSingleObject-v1``) vs ``PickCube-v1``, side by side.
+
+All variants are :class:`torchrl_drs.envs.ManiSkillEnv` with ``--num-envs`` CPU envs,
+stage indicators appended (as in training), driven by ``step_and_maybe_reset`` with
+random actions, horizon 100; they run in alternating blocks of ``--steps`` batched
+steps (each block long enough to include resets), so drift hits them alike. Printed:
+steps/s per variant (best block and median) and the ratio to PickCube (best vs best).
+
+- ``pick_cube``: ManiSkill's PickCube-v1 (one cube, never reconfigured);
+- ``train-rf4`` / ``test-rf4``: the family on generated training / test objects, a
+  new object every 4 episodes per env (the task configs' default);
+- ``train-rf1``: a new object every episode (ManiSkill's default for one env).
+
+    OMP_NUM_THREADS=1 python benchmarks/bench_pick_place_env.py     # about 2 minutes
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import torch
+from _timing import OtherLoad
+from torchrl.envs import TransformedEnv
+
+from torchrl_drs import StageIndicatorTransform
+from torchrl_drs.envs import ManiSkillEnv
+
+VARIANTS = {
+    "pick_cube": ("PickCube-v1", {}),
+    "train-rf4": ("PickSingleObject-v1", {"split": "train", "reconfiguration_freq": 4}),
+    "test-rf4": ("PickSingleObject-v1", {"split": "test", "reconfiguration_freq": 4}),
+    "train-rf1": ("PickSingleObject-v1", {"split": "train", "reconfiguration_freq": 1}),
+}
+
+
+def make(env_id: str, kwargs: dict, num_envs: int) -> TransformedEnv:
+    env = ManiSkillEnv(
+        env_id, num_envs, control_mode="pd_ee_delta_pos", max_episode_steps=100, seed=0, **kwargs
+    )
+    return TransformedEnv(
+        env, StageIndicatorTransform({"grasped": "is_grasped", "placed": "is_obj_placed"})
+    )
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--num-envs", type=int, default=4)
+    parser.add_argument("--steps", type=int, default=150, help="batched steps per block")
+    parser.add_argument("--rounds", type=int, default=4)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    envs = {name: make(env_id, kw, args.num_envs) for name, (env_id, kw) in VARIANTS.items()}
+    tds = {name: env.reset() for name, env in envs.items()}
+    rates: dict[str, list[float]] = {name: [] for name in envs}
+    load = OtherLoad()
+    for _ in range(args.rounds):
+        for name, env in envs.items():
+            td = tds[name]
+            t0 = time.perf_counter()
+            for _ in range(args.steps):
+                td.set("action", env.action_spec.rand())
+                _, td = env.step_and_maybe_reset(td)
+            rates[name].append(args.steps * args.num_envs / (time.perf_counter() - t0))
+            tds[name] = td
+    print(
+        f"{args.num_envs} CPU envs, {args.rounds} rounds x {args.steps} steps; other load {load.cores():.2f} cores"
+    )
+    base = max(rates["pick_cube"])
+    for name, r in rates.items():
+        print(
+            f"  {name:10s} best {max(r):7.1f} env steps/s  median {statistics.median(r):7.1f}"
+            f"  ratio to pick_cube (best/best) {max(r) / base:.2f}"
+        )
+    for env in envs.values():
+        env.close()
+
+
+if __name__ == "__main__":
+    main()
