@@ -13,3 +13,4 @@ learning_starts: 4000
 buffer_size: null        # null = total_steps (unbounded)
 log_std_min: -5.0
 log_std_max: 2.0
+autocast: null           # 'bf16': losses' forward under bfloat16 autocast (CPU speed lever)

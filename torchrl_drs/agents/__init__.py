@@ -14,7 +14,10 @@ __all__ = ["AGENTS", "DQNAgent", "SACAgent", "TanhLogStd", "make_agent"]
 
 #: algo.name -> agent class, and the config keys each one takes.
 AGENTS: dict[str, tuple[type, tuple[str, ...]]] = {
-    "sac": (SACAgent, ("hidden", "depth", "gamma", "tau", "lr", "log_std_min", "log_std_max")),
+    "sac": (
+        SACAgent,
+        ("hidden", "depth", "gamma", "tau", "lr", "log_std_min", "log_std_max", "autocast"),
+    ),
     "dqn": (
         DQNAgent,
         (

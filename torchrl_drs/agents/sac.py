@@ -61,6 +61,9 @@ class SACAgent(nn.Module):
         log_std_min, log_std_max (float): the actor's log-std range. Defaults to ``-5, 2``.
         alpha_init (float): initial entropy coefficient. Defaults to ``1.0``.
         target_entropy (float or "auto"): ``"auto"`` is ``-|A|``.
+        autocast (str, optional): ``"bf16"`` runs the losses' forward passes under
+            ``torch.autocast(dtype=torch.bfloat16)`` (weights, optimizer states and the
+            backward accumulation stay float32). ``None`` (default): float32 throughout.
         device: where the networks live.
 
     Examples:
@@ -92,10 +95,15 @@ class SACAgent(nn.Module):
         log_std_max: float = 2.0,
         alpha_init: float = 1.0,
         target_entropy: float | str = "auto",
+        autocast: str | None = None,
         device: str | torch.device = "cpu",
     ) -> None:
         super().__init__()
         device = torch.device(device)
+        if autocast not in (None, "bf16"):
+            raise ValueError(f"algo.autocast: expected null or 'bf16', got {autocast!r}.")
+        self._autocast = autocast is not None
+        self._device_type = device.type
         action_dim = action_spec.shape[-1]
         cells = [hidden] * depth
         actor_net = nn.Sequential(
@@ -160,7 +168,8 @@ class SACAgent(nn.Module):
 
     def update(self, batch: TensorDictBase) -> TensorDict:
         """One SAC update (critics, actor, entropy) and a target soft update; returns the loss entries."""
-        out = self.loss(batch)
+        with torch.autocast(self._device_type, dtype=torch.bfloat16, enabled=self._autocast):
+            out = self.loss(batch)
         total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
         if not torch.isfinite(total):
             bad = [
