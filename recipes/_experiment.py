@@ -32,6 +32,29 @@ def job(phase: str, overrides: list[str], run_dir: str) -> str:
     return f"{run_dir} ({time.perf_counter() - t0:.0f} s)"
 
 
+def phase_overrides(
+    algo: str,
+    seed: int,
+    steps: int,
+    eval_every: int,
+    eval_episodes: int,
+    log_every: int,
+    checkpoints: int = 1,
+) -> list[str]:
+    """The overrides every experiment run shares: agent, seed, budget, evaluation, logging."""
+    return [
+        f"algo={algo}",
+        f"seed={seed}",
+        f"total_steps={steps}",
+        f"eval.every={eval_every}",
+        f"eval.episodes={eval_episodes}",
+        f"eval.num_envs={eval_episodes}",
+        f"log_every={log_every}",
+        f"checkpoint.every={max(steps // checkpoints, 1)}",
+        "progress=false",
+    ]
+
+
 def run_all(
     jobs: int,
     learn: dict[int, tuple[list[str], Path]],

@@ -30,24 +30,14 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from _experiment import plot_curves, read_eval, run_all, summary
+from _experiment import phase_overrides, plot_curves, read_eval, run_all, summary
 
 REWARDS = ("drs", "sparse", "stage_offset")
 
 
 def _overrides(args: argparse.Namespace, phase: str, seed: int) -> list[str]:
     steps = args.learn_steps if phase == "learn" else args.reuse_steps
-    return [
-        "algo=dqn",
-        f"seed={seed}",
-        f"total_steps={steps}",
-        f"eval.every={args.eval_every}",
-        f"eval.episodes={args.eval_episodes}",
-        f"eval.num_envs={args.eval_episodes}",
-        f"log_every={args.eval_every}",
-        f"checkpoint.every={steps}",
-        "progress=false",
-    ]
+    return phase_overrides("dqn", seed, steps, args.eval_every, args.eval_episodes, args.eval_every)
 
 
 def _plot_reward_map(reward_path: Path, path: Path, goal: tuple[int, int] = (8, 13)) -> None:

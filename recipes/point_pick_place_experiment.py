@@ -33,7 +33,7 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from _experiment import plot_curves, read_eval, run_all, summary
+from _experiment import phase_overrides, plot_curves, read_eval, run_all, summary
 
 TEST_REWARDS = ("drs", "sparse", "semi_sparse", "dense", "stage_offset")
 TRAIN_REWARDS = ("drs", "stage_offset")
@@ -42,17 +42,9 @@ REACH = ("eval/reach_grasped", "eval/reach_placed", "eval/success_rate")
 
 def _overrides(args: argparse.Namespace, phase: str, seed: int) -> list[str]:
     steps = args.learn_steps if phase == "learn" else args.reuse_steps
-    return [
-        "algo=sac_cpu",
-        f"seed={seed}",
-        f"total_steps={steps}",
-        f"eval.every={args.eval_every}",
-        f"eval.episodes={args.eval_episodes}",
-        f"eval.num_envs={args.eval_episodes}",
-        f"log_every={args.log_every}",
-        f"checkpoint.every={max(steps // 4, 1)}",
-        "progress=false",
-    ]
+    return phase_overrides(
+        "sac_cpu", seed, steps, args.eval_every, args.eval_episodes, args.log_every, checkpoints=4
+    )
 
 
 def _reuse_runs(out: Path, args, variant: str, rewards: list[str], seeds: list[int]):
