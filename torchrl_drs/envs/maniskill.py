@@ -81,6 +81,7 @@ def _import_maniskill() -> None:
     import mani_skill.envs  # noqa: F401  (registers the envs)
 
     import torchrl_drs.envs.pick_place  # noqa: F401  (registers ours: PickSingleObject-v1)
+    import torchrl_drs.envs.turn_faucet  # noqa: F401  (registers ours: TurnFaucetSet-v1)
 
 
 def _resolve_sim_backend(sim_backend: str, num_envs: int) -> tuple[str, bool]:
