@@ -154,3 +154,19 @@ def test_learn_then_reuse_on_test_faucets(tmp_path):
         if r.get("train/sampled_reward")
     ]
     assert sampled and all(-2 - 1 / 6 - 1e-6 <= x <= -1 for x in sampled)  # K=2 band
+
+
+def test_scripted_demos_record_and_convert(tmp_path):
+    from torchrl_drs.demos import load_maniskill_demos
+
+    path = tmp_path / "turn_faucet_train.h5"
+    stats = tf.make_demos(1, path, verbose=False)
+    assert stats["demos"] == 1 and 0 < stats["success_rate"] <= 1
+    td = load_maniskill_demos(path, tf.INDICATORS)
+    assert td["next", "stage"][-1].item() == 2 and td["next", "success"][-1].item()
+    # the one indicator column is "moving or succeeded" (the monotone closure)
+    assert torch.equal(
+        td["next", "observation"][:, -1], (td["next", "stage"].squeeze(-1) >= 1).float()
+    )
+    with pytest.raises(ValueError, match="generated faucets"):
+        tf.make_demos(1, tmp_path / "x.h5", faucets="partnet")

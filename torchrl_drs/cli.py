@@ -1,4 +1,4 @@
-"""Console commands ``drs-learn`` and ``drs-reuse`` (Hydra apps over the installed configs).
+"""Console commands: ``drs-learn`` and ``drs-reuse`` (Hydra apps over the installed configs), ``drs-demos``.
 
 The configs live in the repository's ``conf/`` and are installed with the
 package as ``torchrl_drs.conf``, so the commands find them after a plain
@@ -12,6 +12,8 @@ Examples:
 """
 
 from __future__ import annotations
+
+import argparse
 
 import hydra
 from omegaconf import DictConfig
@@ -28,3 +30,32 @@ def run(cfg: DictConfig) -> float:
 
 learn = hydra.main(version_base=None, config_path=CONFIG_PATH, config_name="learn")(run)
 reuse = hydra.main(version_base=None, config_path=CONFIG_PATH, config_name="reuse")(run)
+
+
+def demos(argv: list[str] | None = None) -> None:
+    """``drs-demos FAMILY``: scripted success demos of a ManiSkill family, in ManiSkill's .h5 format.
+
+    ``pick_place`` (``--objects``, ``--split``) or ``turn_faucet`` (``--faucets``,
+    ``--split``); the file goes to ``--out`` (a .json beside it) and is what
+    ``drs-learn ... demos=<file>.h5`` reads.
+    """
+    parser = argparse.ArgumentParser(prog="drs-demos", description=demos.__doc__.splitlines()[0])
+    parser.add_argument("family", choices=("pick_place", "turn_faucet"))
+    parser.add_argument("--num", type=int, default=100, help="successful episodes to save")
+    parser.add_argument("--out", default=None, help=".h5 path (default: demos/<family>_<split>.h5)")
+    parser.add_argument("--split", default="train", choices=("train", "test"))
+    parser.add_argument("--objects", default="generated", help="pick_place: generated|ycb|egad")
+    parser.add_argument("--faucets", default="generated", help="turn_faucet: generated|partnet")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--max-attempts", type=int, default=None)
+    args = parser.parse_args(argv)
+    out = args.out or f"demos/{args.family}_{args.split}.h5"
+    common = dict(split=args.split, seed=args.seed, max_attempts=args.max_attempts)
+    if args.family == "pick_place":
+        from torchrl_drs.envs.pick_place import make_demos
+
+        make_demos(args.num, out, objects=args.objects, **common)
+    else:
+        from torchrl_drs.envs.turn_faucet import make_demos
+
+        make_demos(args.num, out, faucets=args.faucets, **common)

@@ -14,7 +14,13 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-__all__ = ["UnsafePickleError", "load_maniskill_demos", "load_reference_demos", "restricted_load"]
+__all__ = [
+    "UnsafePickleError",
+    "load_maniskill_demos",
+    "load_reference_demos",
+    "record_scripted_demos",
+    "restricted_load",
+]
 
 # The only globals a pickle of plain numpy arrays needs (numpy 1 and numpy 2 names).
 _ALLOWED_GLOBALS = {
@@ -281,3 +287,124 @@ def _to_torch(d: Any) -> Any:
     if isinstance(d, dict):
         return {k: _to_torch(v) for k, v in d.items()}
     return torch.as_tensor(np.asarray(d))[None]
+
+
+def record_scripted_demos(
+    env_id: str,
+    policy: Any,
+    num: int,
+    out: str | os.PathLike,
+    *,
+    control_mode: str,
+    info_keys: tuple[str, ...],
+    seed: int = 0,
+    max_attempts: int | None = None,
+    max_episode_steps: int = 100,
+    verbose: bool = True,
+    source_desc: str = "scripted",
+    **env_kwargs: Any,
+) -> dict[str, float]:
+    """Records ``num`` successful episodes of a scripted ``policy`` in ManiSkill's trajectory format.
+
+    Episode ``i`` is reset with seed ``seed + i`` on one CPU env (``obs_mode="state"``);
+    ``policy(unwrapped_env, phase) -> (action [1, A], next phase)`` starts each episode
+    at phase 0. Only successful episodes are kept, through ManiSkill's own
+    ``RecordEpisode`` wrapper (``.h5`` + ``.json``: actions, env states, observations,
+    success), and each also gets ``info/<key>`` ([T+1], from the reset on) for
+    ``info_keys``: the stage indicators, which ManiSkill's format lacks and
+    :func:`load_maniskill_demos` reads without a replay (contact-rich replays on
+    PhysX CPU are not bit-reproducible).
+
+    Returns:
+        ``{"demos", "attempts", "success_rate", "seconds", "steps_per_demo"}``.
+
+    Examples:
+        >>> from torchrl_drs.envs.pick_place import ENV_ID, scripted_action
+        >>> record_scripted_demos(ENV_ID, scripted_action, 2, "/tmp/d.h5",
+        ...     control_mode="pd_ee_delta_pos", info_keys=("success",))  # doctest: +SKIP
+    """
+    import time
+
+    import gymnasium as gym
+    from mani_skill.utils.wrappers.record import RecordEpisode
+
+    from torchrl_drs.envs.maniskill import _import_maniskill
+
+    _import_maniskill()
+    out = Path(out)
+    if out.suffix != ".h5":
+        raise ValueError(
+            f"out must name a .h5 file (ManiSkill's trajectory format), got {str(out)!r}."
+        )
+    out.parent.mkdir(parents=True, exist_ok=True)
+    env = gym.make(
+        env_id,
+        num_envs=1,
+        obs_mode="state",
+        control_mode=control_mode,
+        reward_mode="sparse",
+        render_mode=None,
+        render_backend="none",
+        sim_backend="physx_cpu",
+        max_episode_steps=max_episode_steps,
+        **env_kwargs,
+    )
+    env = RecordEpisode(
+        env,
+        output_dir=str(out.parent),
+        trajectory_name=out.stem,
+        save_video=False,
+        save_on_reset=False,
+        source_type="scripted",
+        source_desc=source_desc,
+    )
+    base = env.unwrapped
+    max_attempts = max_attempts if max_attempts is not None else 3 * num + 10
+    done, attempts, steps, t0 = 0, 0, 0, time.perf_counter()
+    try:
+        while done < num:
+            if attempts >= max_attempts:
+                raise RuntimeError(
+                    f"record_scripted_demos: only {done} of {num} scripted episodes of {env_id} "
+                    f"succeeded in {attempts} attempts ({env_kwargs}). Fix: raise max_attempts, "
+                    "or improve the policy for these models."
+                )
+            _, info = env.reset(seed=seed + attempts)
+            attempts += 1
+            phase, t, infos = np.asarray(0), 0, [info]
+            while True:
+                action, phase = policy(base, phase)
+                _, _, terminated, truncated, info = env.step(action)
+                infos.append(info)
+                t += 1
+                if bool(terminated[0]) or bool(truncated[0]):
+                    break
+            if bool(info["success"][0]):
+                env.flush_trajectory(save=True)
+                group = env._h5_file[f"traj_{env._episode_id}"]
+                for k in info_keys:
+                    group.create_dataset(
+                        f"info/{k}", data=np.array([bool(i[k][0]) for i in infos]), dtype=bool
+                    )
+                done, steps = done + 1, steps + t
+            else:
+                env.flush_trajectory(save=False)
+            if verbose and attempts % 10 == 0:
+                print(f"  {done}/{num} demos, {attempts} attempts")
+    finally:
+        env.close()
+    seconds = time.perf_counter() - t0
+    stats = {
+        "demos": float(done),
+        "attempts": float(attempts),
+        "success_rate": done / attempts,
+        "seconds": seconds,
+        "steps_per_demo": steps / max(done, 1),
+    }
+    if verbose:
+        print(
+            f"wrote {out} (+ .json): {done} demos in {attempts} attempts "
+            f"({stats['success_rate']:.0%} scripted success), {seconds:.1f} s, "
+            f"{stats['steps_per_demo']:.0f} steps per demo"
+        )
+    return stats

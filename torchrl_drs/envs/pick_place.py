@@ -28,15 +28,13 @@ ManiSkill's ``RecordEpisode`` (``.h5`` + ``.json``); the trainer's ``demos=<file
 replays them into the training observation layout
 (:func:`torchrl_drs.demos.load_maniskill_demos`).
 
-    drs-demos --num 100 --out demos/pick_place_train.h5     # the command that makes them
+    drs-demos pick_place --num 100 --out demos/pick_place_train.h5   # the command that makes them
 """
 
 from __future__ import annotations
 
-import argparse
 import gzip
 import json
-import time
 from pathlib import Path
 from typing import Any
 
@@ -386,121 +384,31 @@ def make_demos(
 ) -> dict[str, float]:
     """Writes ``num`` successful scripted episodes as a ManiSkill trajectory (``.h5`` + ``.json``).
 
-    Episode ``i`` is reset with seed ``seed + i``; failed episodes are not saved. Uses
-    ManiSkill's own ``RecordEpisode`` wrapper, so the file is ManiSkill's trajectory
-    format (actions, env states, observations, success) and ManiSkill's tools read it;
-    each trajectory also gets ``info/<key>`` ([T+1], from the reset on) for the stage
-    indicators and success, which the format lacks.
+    :func:`torchrl_drs.demos.record_scripted_demos` with :func:`scripted_action` on
+    ``PickSingleObject-v1`` (``pd_ee_delta_pos``, state observations).
 
     Returns:
         ``{"demos", "attempts", "success_rate", "seconds", "steps_per_demo"}``.
 
     Examples:
         >>> import tempfile
-        >>> stats = make_demos(2, tempfile.mkdtemp() + "/d.h5", num_objects=4, verbose=False)  # doctest: +SKIP
+        >>> stats = make_demos(2, tempfile.mkdtemp() + "/d.h5", verbose=False)  # doctest: +SKIP
     """
-    import gymnasium as gym
-    from mani_skill.utils.wrappers.record import RecordEpisode
+    from torchrl_drs.demos import record_scripted_demos
 
-    from torchrl_drs.envs.vulkan import ensure_vulkan_icd
-
-    ensure_vulkan_icd()
-    out = Path(out)
-    if out.suffix != ".h5":
-        raise ValueError(
-            f"out must name a .h5 file (ManiSkill's trajectory format), got {str(out)!r}."
-        )
-    out.parent.mkdir(parents=True, exist_ok=True)
-    env = gym.make(
+    return record_scripted_demos(
         ENV_ID,
-        num_envs=1,
-        obs_mode="state",
+        scripted_action,
+        num,
+        out,
         control_mode="pd_ee_delta_pos",
-        reward_mode="sparse",
-        render_mode=None,
-        render_backend="none",
-        sim_backend="physx_cpu",
+        info_keys=(*INDICATORS.values(), SUCCESS_KEY),
+        seed=seed,
+        max_attempts=max_attempts,
         max_episode_steps=max_episode_steps,
+        verbose=verbose,
+        source_desc="torchrl_drs.envs.pick_place.scripted_action",
         objects=objects,
         split=split,
         **env_kwargs,
     )
-    env = RecordEpisode(
-        env,
-        output_dir=str(out.parent),
-        trajectory_name=out.stem,
-        save_video=False,
-        save_on_reset=False,
-        source_type="scripted",
-        source_desc="torchrl_drs.envs.pick_place.scripted_action",
-    )
-    base = env.unwrapped
-    max_attempts = max_attempts if max_attempts is not None else 3 * num + 10
-    done_demos, attempts, steps, t0 = 0, 0, 0, time.perf_counter()
-    while done_demos < num:
-        if attempts >= max_attempts:
-            env.close()
-            raise RuntimeError(
-                f"make_demos: only {done_demos} of {num} scripted episodes succeeded in "
-                f"{attempts} attempts (objects={objects!r}, split={split!r})."
-            )
-        _, info = env.reset(seed=seed + attempts)
-        attempts += 1
-        phase, t = np.asarray(0), 0
-        infos = [info]
-        while True:
-            action, phase = scripted_action(base, phase)
-            _, _, terminated, truncated, info = env.step(action)
-            infos.append(info)
-            t += 1
-            if bool(terminated[0]) or bool(truncated[0]):
-                break
-        if bool(info["success"][0]):
-            env.flush_trajectory(save=True)
-            # ManiSkill's format has no info entries; the stage indicators go beside the
-            # trajectory (traj_<i>/info/<key>, [T+1], reset first) so that loading needs
-            # no replay (contact-rich replays on PhysX CPU are not bit-reproducible).
-            group = env._h5_file[f"traj_{env._episode_id}"]
-            for k in (*INDICATORS.values(), SUCCESS_KEY):
-                group.create_dataset(
-                    f"info/{k}", data=np.array([bool(i[k][0]) for i in infos]), dtype=bool
-                )
-            done_demos, steps = done_demos + 1, steps + t
-        else:
-            env.flush_trajectory(save=False)
-        if verbose and attempts % 10 == 0:
-            print(f"  {done_demos}/{num} demos, {attempts} attempts")
-    env.close()
-    seconds = time.perf_counter() - t0
-    stats = {
-        "demos": float(done_demos),
-        "attempts": float(attempts),
-        "success_rate": done_demos / attempts,
-        "seconds": seconds,
-        "steps_per_demo": steps / max(done_demos, 1),
-    }
-    if verbose:
-        print(
-            f"wrote {out} (+ .json): {done_demos} demos in {attempts} attempts "
-            f"({stats['success_rate']:.0%} scripted success), {seconds:.1f} s, "
-            f"{stats['steps_per_demo']:.0f} steps per demo"
-        )
-    return stats
-
-
-def main(argv: list[str] | None = None) -> None:
-    """``drs-demos``: scripted success demos of the pick-and-place family, in ManiSkill's format."""
-    parser = argparse.ArgumentParser(prog="drs-demos", description=main.__doc__)
-    parser.add_argument("--num", type=int, default=100, help="successful episodes to save")
-    parser.add_argument(
-        "--out", default="demos/pick_place_train.h5", help=".h5 path (a .json goes beside)"
-    )
-    parser.add_argument("--objects", default="generated", choices=OBJECT_CHOICES)
-    parser.add_argument("--split", default="train", choices=SPLITS)
-    parser.add_argument("--seed", type=int, default=0)
-    args = parser.parse_args(argv)
-    make_demos(args.num, args.out, objects=args.objects, split=args.split, seed=args.seed)
-
-
-if __name__ == "__main__":
-    main()

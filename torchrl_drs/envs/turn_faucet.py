@@ -302,8 +302,9 @@ def scripted_action(base: Any, phase: np.ndarray) -> tuple[torch.Tensor, np.ndar
     axis = base.target_joint_axis[0]
     tangent = torch.linalg.cross(axis, tip - link.pose.p[0])
     tangent = tangent / tangent.norm().clamp_min(1e-6)
-    contact = tip - 0.035 * tangent
     stem = link.pose.to_transformation_matrix()[0, :3, 2]  # the handle's free side
+    # behind the bar, a little below its centre line so that the fingers do not ride up on it
+    contact = tip - 0.035 * tangent - 0.012 * stem
     approach = contact + 0.08 * stem
     safe_z = 0.38
     p = int(phase)
@@ -335,3 +336,49 @@ def scripted_action(base: Any, phase: np.ndarray) -> tuple[torch.Tensor, np.ndar
     delta = ((target - tcp) / 0.1).clamp(-1, 1)
     action = torch.cat([delta, torch.zeros(3), torch.tensor([-1.0])]).reshape(1, 7).float()
     return action, np.asarray(p)
+
+
+def make_demos(
+    num: int,
+    out: str | Path,
+    *,
+    faucets: str = "generated",
+    split: str = "train",
+    seed: int = 0,
+    max_attempts: int | None = None,
+    verbose: bool = True,
+    **env_kwargs: Any,
+) -> dict[str, float]:
+    """Writes ``num`` successful scripted episodes (:func:`scripted_action`) as a ManiSkill trajectory.
+
+    :func:`torchrl_drs.demos.record_scripted_demos` on ``TurnFaucetSet-v1``
+    (``pd_ee_delta_pose``, state observations); generated faucets only (the script
+    reads the handle's design). The script succeeds on about a third of the episodes
+    of the training designs, so ``max_attempts`` defaults to ``6 * num + 20``.
+
+    Examples:
+        >>> import tempfile
+        >>> stats = make_demos(1, tempfile.mkdtemp() + "/f.h5", verbose=False)  # doctest: +SKIP
+    """
+    from torchrl_drs.demos import record_scripted_demos
+
+    if faucets != "generated":
+        raise ValueError(
+            f"turn_faucet demos: the scripted policy needs generated faucets (it reads each "
+            f"design's handle), got faucets={faucets!r}."
+        )
+    return record_scripted_demos(
+        ENV_ID,
+        scripted_action,
+        num,
+        out,
+        control_mode="pd_ee_delta_pose",
+        info_keys=(*INDICATORS.values(), "success"),
+        seed=seed,
+        max_attempts=max_attempts if max_attempts is not None else 6 * num + 20,
+        verbose=verbose,
+        source_desc="torchrl_drs.envs.turn_faucet.scripted_action",
+        faucets=faucets,
+        split=split,
+        **env_kwargs,
+    )
