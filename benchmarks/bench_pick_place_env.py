@@ -1,4 +1,4 @@
-"""Env-steps/s of the pick-and-place family (``PickSingleObject-v1``) vs ``PickCube-v1``, side by side.
+"""Env-steps/s of our ManiSkill families (pick-and-place, turn-faucet) vs ``PickCube-v1``, side by side.
 
 All variants are :class:`torchrl_drs.envs.ManiSkillEnv` with ``--num-envs`` CPU envs,
 stage indicators appended (as in training), driven by ``step_and_maybe_reset`` with
@@ -9,7 +9,9 @@ steps/s per variant (best block and median) and the ratio to PickCube (best vs b
 - ``pick_cube``: ManiSkill's PickCube-v1 (one cube, never reconfigured);
 - ``train-rf4`` / ``test-rf4``: the family on generated training / test objects, a
   new object every 4 episodes per env (the task configs' default);
-- ``train-rf1``: a new object every episode (ManiSkill's default for one env).
+- ``train-rf1``: a new object every episode (ManiSkill's default for one env);
+- ``faucet-rf4``: ``TurnFaucetSet-v1`` on the generated training faucets
+  (``pd_ee_delta_pose``), a new faucet every 4 episodes.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_pick_place_env.py     # about 2 minutes
 """
@@ -32,16 +34,19 @@ VARIANTS = {
     "train-rf4": ("PickSingleObject-v1", {"split": "train", "reconfiguration_freq": 4}),
     "test-rf4": ("PickSingleObject-v1", {"split": "test", "reconfiguration_freq": 4}),
     "train-rf1": ("PickSingleObject-v1", {"split": "train", "reconfiguration_freq": 1}),
+    "faucet-rf4": ("TurnFaucetSet-v1", {"split": "train", "reconfiguration_freq": 4}),
 }
+INDICATORS = {"TurnFaucetSet-v1": {"moving": "handle_moving"}}
+CONTROL = {"TurnFaucetSet-v1": "pd_ee_delta_pose"}
 
 
 def make(env_id: str, kwargs: dict, num_envs: int) -> TransformedEnv:
+    control = CONTROL.get(env_id, "pd_ee_delta_pos")
     env = ManiSkillEnv(
-        env_id, num_envs, control_mode="pd_ee_delta_pos", max_episode_steps=100, seed=0, **kwargs
+        env_id, num_envs, control_mode=control, max_episode_steps=100, seed=0, **kwargs
     )
-    return TransformedEnv(
-        env, StageIndicatorTransform({"grasped": "is_grasped", "placed": "is_obj_placed"})
-    )
+    indicators = INDICATORS.get(env_id, {"grasped": "is_grasped", "placed": "is_obj_placed"})
+    return TransformedEnv(env, StageIndicatorTransform(indicators))
 
 
 def main() -> None:

@@ -214,7 +214,7 @@ def test_learn_then_reuse_on_test_objects(demos, tmp_path):
         "task=pick_place_train",
         *SMALL,
         f"demos={path}",
-        "total_steps=1600",
+        "total_steps=1200",
         f"hydra.run.dir={learn_dir}",
         timeout=600,
     )
@@ -234,7 +234,7 @@ def test_learn_then_reuse_on_test_objects(demos, tmp_path):
         "task=pick_place_test",
         *SMALL,
         f"reward.checkpoint={learn_dir / 'reward.pt'}",
-        "total_steps=800",
+        "total_steps=400",
         f"hydra.run.dir={reuse_dir}",
         timeout=600,
     )

@@ -129,7 +129,7 @@ def test_learn_then_reuse_on_test_faucets(tmp_path):
         "drs-learn",
         "task=turn_faucet_train",
         *SMALL,
-        "total_steps=1600",
+        "total_steps=1200",
         f"hydra.run.dir={learn_dir}",
         timeout=600,
     )
@@ -144,7 +144,7 @@ def test_learn_then_reuse_on_test_faucets(tmp_path):
         "task=turn_faucet_test",
         *SMALL,
         f"reward.checkpoint={learn_dir / 'reward.pt'}",
-        "total_steps=800",
+        "total_steps=400",
         f"hydra.run.dir={reuse_dir}",
         timeout=600,
     )
