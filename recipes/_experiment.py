@@ -171,7 +171,7 @@ def plot_curves(curves: dict[str, list[Curve]], path: Path, title: str, xlabel: 
     ax.set_xlabel(xlabel)
     ax.set_ylabel("greedy success rate")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_title(f"{title} (mean +- std, {len(next(iter(curves.values())))} seeds)")
+    ax.set_title(f"{title} (mean +- std, {len(next(iter(curves.values())))} seeds)", fontsize=9)
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
