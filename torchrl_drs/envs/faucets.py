@@ -23,14 +23,12 @@ import hashlib
 import json
 import math
 import os
-import shutil
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from torchrl_drs.envs.objects import object_cache_dir
+from torchrl_drs.envs.objects import build_folder, object_cache_dir
 
 __all__ = ["FAUCET_SETS", "INFO_FILE", "generate_faucet_set", "handle_tip"]
 
@@ -159,31 +157,29 @@ def generate_faucet_set(
     if (folder / INFO_FILE).is_file():
         return folder
     rng = np.random.default_rng(seed)
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".faucets-{split}-"))
-    info: dict[str, Any] = {}
-    for i in range(n):
-        model_id = f"faucet-{split}-{i:03d}"
-        d = _design(rng, i)
-        out = tmp / "dataset" / model_id
-        out.mkdir(parents=True)
-        (out / "mobility_cvx.urdf").write_text(_urdf(model_id, d))
-        reach = d["column_radius"] + d["spout_length"] + d["handle_length"]
-        height = d["column_height"] + d["handle_rise"] + d["handle_length"]
-        info[model_id] = {
-            "bbox": {"min": [d["x"] - reach, -reach, 0.0], "max": [d["x"] + reach, reach, height]},
-            "offset": [0.0, 0.0, 0.0],
-            "scale": 1.0,
-            "semantics": [
-                ["link_handle", "hinge", "switch"],
-                ["link_base", "static", "faucet_base"],
-            ],
-            "density": d["density"],
-            "design": d,
-        }
-    (tmp / INFO_FILE).write_text(json.dumps(info, indent=1))
-    try:
-        tmp.rename(folder)
-    except OSError:  # another process finished first
-        shutil.rmtree(tmp, ignore_errors=True)
+    with build_folder(folder) as tmp:
+        info: dict[str, Any] = {}
+        for i in range(n):
+            model_id = f"faucet-{split}-{i:03d}"
+            d = _design(rng, i)
+            out = tmp / "dataset" / model_id
+            out.mkdir(parents=True)
+            (out / "mobility_cvx.urdf").write_text(_urdf(model_id, d))
+            reach = d["column_radius"] + d["spout_length"] + d["handle_length"]
+            height = d["column_height"] + d["handle_rise"] + d["handle_length"]
+            info[model_id] = {
+                "bbox": {
+                    "min": [d["x"] - reach, -reach, 0.0],
+                    "max": [d["x"] + reach, reach, height],
+                },
+                "offset": [0.0, 0.0, 0.0],
+                "scale": 1.0,
+                "semantics": [
+                    ["link_handle", "hinge", "switch"],
+                    ["link_base", "static", "faucet_base"],
+                ],
+                "density": d["density"],
+                "design": d,
+            }
+        (tmp / INFO_FILE).write_text(json.dumps(info, indent=1))
     return folder

@@ -24,11 +24,13 @@ and a height of 0.02-0.08 m (:data:`MIN_HEIGHT`).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -57,6 +59,25 @@ def object_cache_dir() -> Path:
     """Where generated sets are cached (``$TORCHRL_DRS_CACHE`` or ``~/.cache/torchrl_drs``)."""
     root = os.environ.get("TORCHRL_DRS_CACHE") or Path.home() / ".cache" / "torchrl_drs"
     return Path(root) / "objects"
+
+
+@contextlib.contextmanager
+def build_folder(folder: Path) -> Iterator[Path]:
+    """Yields a fresh temporary folder beside ``folder`` that becomes ``folder`` on success.
+
+    The rename is atomic, so a reader never sees a half-written set; if another process
+    finished first, its folder is kept and this one is dropped.
+    """
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}-"))
+    try:
+        yield tmp
+        tmp.rename(folder)
+    except OSError:
+        if not folder.is_dir():
+            raise
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 def _primitive(rng: np.random.Generator, kind: str) -> Any:
@@ -146,8 +167,12 @@ def generate_object_set(
         return folder
 
     rng = np.random.default_rng(seed)
-    parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(dir=parent, prefix=f".{name}-"))
+    with build_folder(folder) as tmp:
+        _write_objects(tmp, kind, n, seed, rng)
+    return folder
+
+
+def _write_objects(tmp: Path, kind: str, n: int, seed: int, rng: np.random.Generator) -> None:
     info: dict[str, dict[str, Any]] = {}
     shapes = ("box", "cylinder", "capsule", "sphere")
     for i in range(n):
@@ -171,11 +196,6 @@ def generate_object_set(
             "generator": {"kind": kind, "seed": seed, "version": _VERSION},
         }
     (tmp / INFO_FILE).write_text(json.dumps(info, indent=1))
-    try:
-        tmp.rename(folder)
-    except OSError:  # another process finished first: keep its set
-        shutil.rmtree(tmp, ignore_errors=True)
-    return folder
 
 
 def load_object_set(folder: str | os.PathLike) -> dict[str, dict[str, Any]]:
