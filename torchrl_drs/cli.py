@@ -38,6 +38,9 @@ def demos(argv: list[str] | None = None) -> None:
     ``pick_place`` (``--objects``, ``--split``) or ``turn_faucet`` (``--faucets``,
     ``--split``); the file goes to ``--out`` (a .json beside it) and is what
     ``drs-learn ... demos=<file>.h5`` reads.
+
+    Examples:
+        >>> demos(["pick_place", "--num", "100", "--out", "demos/pick_place_train.h5"])  # doctest: +SKIP
     """
     parser = argparse.ArgumentParser(prog="drs-demos", description=demos.__doc__.splitlines()[0])
     parser.add_argument("family", choices=("pick_place", "turn_faucet"))

@@ -118,7 +118,12 @@ def _urdf(name: str, d: dict[str, Any]) -> str:
 
 
 def handle_tip(design: dict[str, Any]) -> tuple[float, float, float]:
-    """A point near the end of the handle's main bar, in the handle link's frame (to push)."""
+    """A point near the end of the handle's main bar, in the handle link's frame (to push).
+
+    Examples:
+        >>> handle_tip({"style": "lever", "handle_length": 0.1, "handle_rise": 0.03})
+        (0.0, 0.085, 0.03)
+    """
     reach = {"lever": 0.85, "cross": 0.45, "T": 0.55}[design["style"]] * design["handle_length"]
     return (0.0, reach, design["handle_rise"])
 

@@ -67,6 +67,14 @@ def build_folder(folder: Path) -> Iterator[Path]:
 
     The rename is atomic, so a reader never sees a half-written set; if another process
     finished first, its folder is kept and this one is dropped.
+
+    Examples:
+        >>> import tempfile
+        >>> target = Path(tempfile.mkdtemp()) / "set"
+        >>> with build_folder(target) as tmp:
+        ...     _ = (tmp / "info.json").write_text("{}")
+        >>> sorted(p.name for p in target.iterdir())
+        ['info.json']
     """
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}-"))

@@ -293,6 +293,12 @@ def scripted_action(base: Any, phase: np.ndarray) -> tuple[torch.Tensor, np.ndar
 
     Returns:
         the action ``[1, 7]`` and the next phase.
+
+    Examples:
+        >>> import gymnasium as gym
+        >>> env = gym.make(ENV_ID, num_envs=1, control_mode="pd_ee_delta_pose")  # doctest: +SKIP
+        >>> _ = env.reset(seed=0)  # doctest: +SKIP
+        >>> action, phase = scripted_action(env.unwrapped, np.asarray(0))  # doctest: +SKIP
     """
     from mani_skill.utils.structs.pose import Pose
 
