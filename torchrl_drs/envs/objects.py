@@ -39,6 +39,7 @@ import numpy as np
 __all__ = [
     "OBJECT_SETS",
     "MAX_HALF_WIDTH",
+    "build_folder",
     "generate_object_set",
     "load_object_set",
     "object_cache_dir",
