@@ -3,9 +3,9 @@
 Each variant is a real ``drs-learn`` run (``torchrl_drs.trainer.train``: collector,
 SAC updates, stage buffers, discriminator steps, sample-time reward) on the fast
 ``point_pick_place_train`` task with 100 scripted demos, evaluation off, one torch
-thread, in this process. The rate is the median over logging windows
-(from the logged cumulative ``time/env_steps_per_s``) of the windows that start at
-least one window after learning starts. Variants run in turn, the
+thread, in this process. The rate is the median of the logged per-window
+rates (``time/window_env_steps_per_s``) of the windows that start at least one window
+after learning starts. Variants run in turn, the
 whole list ``--rounds`` times (so drift hits all alike); the table gives each
 variant's best round and its ratio to ``sac_cpu`` (best vs best).
 
@@ -69,20 +69,12 @@ def run(overrides: list[str], steps: int, demos: Path, out: Path) -> float:
             ],
         )
     train(cfg, out)
-    # the logged rate is cumulative since the start; per-window rates come from its
-    # differences (t_i = steps_i / rate_i), so the fast update-free start does not count
     with (out / "metrics.csv").open() as f:
-        logged = [
-            (int(r["step"]), float(r["time/env_steps_per_s"]))
+        rates = [
+            float(r["time/window_env_steps_per_s"])
             for r in csv.DictReader(f)
-            if r.get("time/env_steps_per_s")
+            if r.get("time/window_env_steps_per_s") and int(r["step"]) > 2048 + 2 * window
         ]
-    times = [(step, step / rate) for step, rate in logged]
-    rates = [
-        (s1 - s0) / (t1 - t0)
-        for (s0, t0), (s1, t1) in zip(times, times[1:], strict=False)
-        if s0 >= 2048 + window and t1 > t0
-    ]
     return statistics.median(rates)
 
 

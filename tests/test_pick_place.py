@@ -221,6 +221,12 @@ def test_learn_then_reuse_on_test_objects(demos, tmp_path):
     assert "demo states -> stage buffer B_3" in proc.stdout
     rows = read_metrics(learn_dir)
     assert {"train/reach_grasped", "train/reach_placed", "eval/success_rate"} <= set(rows[0])
+    rates = [
+        float(r["time/window_env_steps_per_s"])
+        for r in rows
+        if r.get("time/window_env_steps_per_s")
+    ]
+    assert rates and all(x > 0 for x in rates)  # per-window rate beside the cumulative one
     trained = [r for r in rows if r.get("disc/accuracy_head2")]
     assert trained and int(trained[-1]["disc/buffer3"]) > 0
     from torchrl_drs import load_reward

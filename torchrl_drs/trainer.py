@@ -571,6 +571,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
     window: dict[str, list[float]] = {}
     last: dict[str, float] = {}
     t_start, steps_at_start = time.perf_counter(), state.step
+    t_window, steps_at_window = t_start, state.step
 
     def save_now(reason: str) -> None:
         path = checkpointer.save(state.step, force=True)
@@ -651,8 +652,15 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
                 metrics.update(_reach_metrics("train", highest, names))
                 if returns.numel():
                     metrics["train/return"] = returns.mean().item()
-                elapsed = time.perf_counter() - t_start
-                metrics["time/env_steps_per_s"] = (state.step - steps_at_start) / max(elapsed, 1e-9)
+                now = time.perf_counter()
+                # since this process started (resumes restart it), and over this window alone
+                metrics["time/env_steps_per_s"] = (state.step - steps_at_start) / max(
+                    now - t_start, 1e-9
+                )
+                metrics["time/window_env_steps_per_s"] = (state.step - steps_at_window) / max(
+                    now - t_window, 1e-9
+                )
+                t_window, steps_at_window = now, state.step
                 if early_stop is not None:
                     early_stop.end_window()
                     early_stop.apply(disc)
