@@ -1,7 +1,7 @@
 # SAC sized for a CPU (the paper configuration, algo=sac, is GPU work): many batched
-# envs, one update per 16 env steps, 2x128 networks, batch 256. Measured ~1700-1900
-# env steps/s on one thread with PointPickPlaceEnv (learning phase, K=3, with the
-# discriminator step) against ~215 for 16 envs at UTD 0.5 with the same networks.
+# envs, one update per 16 env steps, 2x128 networks, batch 256. Measured 1564 env
+# steps/s per window on one idle thread in the DrS learning phase on PointPickPlaceEnv
+# (benchmarks/bench_cpu_levers.py), 0.02x of that for the paper's config (algo=sac).
 defaults:
   - sac
   - _self_
