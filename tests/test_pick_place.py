@@ -206,38 +206,28 @@ SMALL = [
 ]
 
 
-def test_learn_then_reuse_on_test_objects(demos, tmp_path):
-    path, _ = demos
-    learn_dir = tmp_path / "learn"
+def learn_then_reuse(tmp_path, family: str, *learn_extra: str):
+    """``drs-learn task=<family>_train`` then ``drs-reuse task=<family>_test`` (tiny budgets).
+
+    Returns the learning run's stdout and metrics rows, its reward metadata, and the
+    reuse run's sampled (learned) rewards.
+    """
+    from torchrl_drs import load_reward
+
+    learn_dir, reuse_dir = tmp_path / "learn", tmp_path / "reuse"
     proc = run(
         "drs-learn",
-        "task=pick_place_train",
+        f"task={family}_train",
         *SMALL,
-        f"demos={path}",
+        *learn_extra,
         "total_steps=1200",
         f"hydra.run.dir={learn_dir}",
         timeout=600,
     )
-    assert "demo states -> stage buffer B_3" in proc.stdout
-    rows = read_metrics(learn_dir)
-    assert {"train/reach_grasped", "train/reach_placed", "eval/success_rate"} <= set(rows[0])
-    rates = [
-        float(r["time/window_env_steps_per_s"])
-        for r in rows
-        if r.get("time/window_env_steps_per_s")
-    ]
-    assert rates and all(x > 0 for x in rates)  # per-window rate beside the cumulative one
-    trained = [r for r in rows if r.get("disc/accuracy_head2")]
-    assert trained and int(trained[-1]["disc/buffer3"]) > 0
-    from torchrl_drs import load_reward
-
     _, meta = load_reward(learn_dir / "reward.pt")
-    assert meta["n_stages"] == 3 and meta["indicator_names"] == ["grasped", "placed"]
-
-    reuse_dir = tmp_path / "reuse"
     run(
         "drs-reuse",
-        "task=pick_place_test",
+        f"task={family}_test",
         *SMALL,
         f"reward.checkpoint={learn_dir / 'reward.pt'}",
         "total_steps=400",
@@ -249,6 +239,23 @@ def test_learn_then_reuse_on_test_objects(demos, tmp_path):
         for r in read_metrics(reuse_dir)
         if r.get("train/sampled_reward")
     ]
+    return proc.stdout, read_metrics(learn_dir), meta, sampled
+
+
+def test_learn_then_reuse_on_test_objects(demos, tmp_path):
+    path, _ = demos
+    stdout, rows, meta, sampled = learn_then_reuse(tmp_path, "pick_place", f"demos={path}")
+    assert "demo states -> stage buffer B_3" in stdout
+    assert {"train/reach_grasped", "train/reach_placed", "eval/success_rate"} <= set(rows[0])
+    rates = [
+        float(r["time/window_env_steps_per_s"])
+        for r in rows
+        if r.get("time/window_env_steps_per_s")
+    ]
+    assert rates and all(x > 0 for x in rates)  # per-window rate beside the cumulative one
+    trained = [r for r in rows if r.get("disc/accuracy_head2")]
+    assert trained and int(trained[-1]["disc/buffer3"]) > 0
+    assert meta["n_stages"] == 3 and meta["indicator_names"] == ["grasped", "placed"]
     assert sampled and all(-2 - 1 / 9 - 1e-6 <= x <= -1 for x in sampled)  # K=3: [-2-1/9, -1]
 
 

@@ -12,8 +12,7 @@ from torchrl_drs.envs.faucets import generate_faucet_set
 
 tf = pytest.importorskip("torchrl_drs.envs.turn_faucet")  # imports ManiSkill (Vulkan set up)
 
-from test_pick_place import SMALL  # noqa: E402
-from test_recipes import read_metrics, run  # noqa: E402
+from test_pick_place import learn_then_reuse  # noqa: E402
 
 
 def _files(folder):
@@ -124,35 +123,9 @@ def test_observation_holds_the_handle_fingers_and_speed():
 
 
 def test_learn_then_reuse_on_test_faucets(tmp_path):
-    learn_dir, reuse_dir = tmp_path / "learn", tmp_path / "reuse"
-    run(
-        "drs-learn",
-        "task=turn_faucet_train",
-        *SMALL,
-        "total_steps=1200",
-        f"hydra.run.dir={learn_dir}",
-        timeout=600,
-    )
-    rows = read_metrics(learn_dir)
+    _, rows, meta, sampled = learn_then_reuse(tmp_path, "turn_faucet")
     assert {"train/reach_moving", "eval/success_rate", "disc/accuracy_head0"} <= set(rows[0])
-    from torchrl_drs import load_reward
-
-    _, meta = load_reward(learn_dir / "reward.pt")
     assert meta["n_stages"] == 2 and meta["indicator_names"] == ["moving"]
-    run(
-        "drs-reuse",
-        "task=turn_faucet_test",
-        *SMALL,
-        f"reward.checkpoint={learn_dir / 'reward.pt'}",
-        "total_steps=400",
-        f"hydra.run.dir={reuse_dir}",
-        timeout=600,
-    )
-    sampled = [
-        float(r["train/sampled_reward"])
-        for r in read_metrics(reuse_dir)
-        if r.get("train/sampled_reward")
-    ]
     assert sampled and all(-2 - 1 / 6 - 1e-6 <= x <= -1 for x in sampled)  # K=2 band
 
 

@@ -198,69 +198,75 @@ def load_maniskill_demos(
         )
     kwargs = dict(env_info.get("env_kwargs", {}))
     kwargs.update(num_envs=1, sim_backend="physx_cpu", render_backend="none", render_mode=None)
-    kwargs.update(env_overrides or {})
     if env_info.get("max_episode_steps"):
         kwargs["max_episode_steps"] = env_info["max_episode_steps"]
+    kwargs.update(env_overrides or {})
     env: Any = None
     stages = StageIndicatorTransform(indicators, success_key=success_key)
     keys = [*indicators.values(), success_key]
-
-    def step_td(obs: torch.Tensor, info: dict[str, Any]) -> TensorDict:
-        td = TensorDict(observation=obs.reshape(1, -1).float(), batch_size=[1])
-        for k in keys:
-            td.set(k, torch.as_tensor(info[k]).reshape(1).bool())
-        return stages(td)
 
     rows = []
     try:
         with h5py.File(path, "r") as f:
             for i, ep in enumerate(meta.get("episodes", [])):
+                name = f"{str(path)!r} episode {ep['episode_id']}"
                 traj = f[f"traj_{ep['episode_id']}"]
                 actions = torch.as_tensor(np.asarray(traj["actions"]), dtype=torch.float32)
-                recorded = np.asarray(traj["obs"]) if "obs" in traj else None
+                recorded = (
+                    torch.as_tensor(np.asarray(traj["obs"]), dtype=torch.float32)
+                    if "obs" in traj
+                    else None
+                )
                 if recorded is not None and recorded.ndim != 2:
                     raise ValueError(
-                        f"{str(path)!r} episode {ep['episode_id']}: obs has shape "
-                        f"{recorded.shape}; expected flat state observations [T+1, D] "
-                        "(record with obs_mode='state')."
+                        f"{name}: obs has shape {tuple(recorded.shape)}; expected flat state "
+                        "observations [T+1, D] (record with obs_mode='state')."
                     )
-                if recorded is not None and "info" in traj and all(k in traj["info"] for k in keys):
-                    obs_all = torch.as_tensor(recorded, dtype=torch.float32)
-                    td = TensorDict(observation=obs_all, batch_size=obs_all.shape[:1])
-                    for k in keys:
-                        td.set(k, torch.as_tensor(np.asarray(traj["info"][k])).bool())
-                    rows.append(_rows(stages(td), actions, i, success_key))
-                    continue
-                if env is None:
-                    env = gym.make(env_id, **kwargs)
-                    base = env.unwrapped
-                env.reset(**ep.get("reset_kwargs", {}))
-                if "env_states" in traj:
-                    from mani_skill.trajectory.utils import index_dict
-
-                    base.set_state_dict(_to_torch(index_dict(traj["env_states"], 0)))
-                obs, info = base.get_obs(), base.get_info()
-                tds = [step_td(obs, info)]
-                for a in actions:
-                    obs, _, _, _, info = env.step(a.reshape(1, -1))
-                    tds.append(step_td(obs, info))
-                seq = torch.cat([td for td in tds])
-                if recorded is not None:
-                    raw = seq["observation"][:, : recorded.shape[-1]]
-                    err = float((raw - torch.as_tensor(recorded, dtype=torch.float32)).abs().max())
-                    if err > atol:
-                        raise ValueError(
-                            f"{str(path)!r} episode {ep['episode_id']}: the replay drifts from "
-                            f"the recorded observations by {err:.3g} (> atol={atol}). The file "
-                            "was recorded with another simulator version or settings."
-                        )
-                rows.append(_rows(seq, actions, i, success_key))
+                stored = "info" in traj and all(k in traj["info"] for k in keys)
+                if recorded is not None and stored:
+                    obs = recorded
+                    flags = {k: torch.as_tensor(np.asarray(traj["info"][k])) for k in keys}
+                else:  # replay to read the info entries the file lacks
+                    if env is None:
+                        env = gym.make(env_id, **kwargs)
+                    obs, flags = _replay(env, ep, traj, actions, keys)
+                    if recorded is not None:
+                        err = float((obs - recorded).abs().max())
+                        if err > atol:
+                            raise ValueError(
+                                f"{name}: the replay drifts from the recorded observations by "
+                                f"{err:.3g} (> atol={atol}). The file was recorded with another "
+                                "simulator version or settings."
+                            )
+                td = TensorDict(observation=obs, batch_size=obs.shape[:1])
+                for k, v in flags.items():
+                    td.set(k, v.reshape(-1).bool())
+                rows.append(_rows(stages(td), actions, i, success_key))
     finally:
         if env is not None:
             env.close()
     if not rows:
         raise ValueError(f"{str(path)!r}: the trajectory file holds no episodes.")
     return torch.cat(rows)
+
+
+def _replay(
+    env: Any, ep: dict[str, Any], traj: Any, actions: torch.Tensor, keys: list[str]
+) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+    """Observations [T+1, D] and info flags [T+1] of one recorded episode, re-simulated."""
+    from mani_skill.trajectory.utils import index_dict
+
+    base = env.unwrapped
+    env.reset(**ep.get("reset_kwargs", {}))
+    if "env_states" in traj:
+        base.set_state_dict(_to_torch(index_dict(traj["env_states"], 0)))
+    obs, infos = [base.get_obs()], [base.get_info()]
+    for a in actions:
+        o, _, _, _, info = env.step(a.reshape(1, -1))
+        obs.append(o)
+        infos.append(info)
+    flags = {k: torch.stack([torch.as_tensor(i[k]).reshape(()) for i in infos]) for k in keys}
+    return torch.cat(obs).float(), flags
 
 
 def _rows(seq: TensorDict, actions: torch.Tensor, episode: int, success_key: str) -> TensorDict:
@@ -381,6 +387,8 @@ def record_scripted_demos(
                     break
             if bool(info["success"][0]):
                 env.flush_trajectory(save=True)
+                # RecordEpisode has no public handle on the group it just wrote; its open
+                # file and episode counter are the only way to add the indicators beside it
                 group = env._h5_file[f"traj_{env._episode_id}"]
                 for k in info_keys:
                     group.create_dataset(

@@ -216,11 +216,11 @@ def _register() -> None:
 
     ensure_vulkan_icd()  # before SAPIEN is imported
     import sapien
-    from mani_skill.envs.sapien_env import BaseEnv
     from mani_skill.envs.tasks.tabletop.pick_single_ycb import PickSingleYCBEnv
     from mani_skill.utils.building import actors
-    from mani_skill.utils.registration import REGISTERED_ENVS, register_env
     from mani_skill.utils.structs.actor import Actor
+
+    from torchrl_drs.envs._maniskill_tasks import init_base_env, register_task
 
     class _PickSingleObjectEnv(PickSingleYCBEnv):
         """ManiSkill's PickSingleYCB task on a chosen object set (see the module docs).
@@ -254,15 +254,13 @@ def _register() -> None:
             self.robot_init_qpos_noise = robot_init_qpos_noise
             self.model_id = None
             self.all_model_ids = np.array(self.object_set.model_ids)
-            if reconfiguration_freq is None:
-                reconfiguration_freq = 1 if num_envs == 1 else 0
-            BaseEnv.__init__(
+            init_base_env(
                 self,
-                *args,
+                args,
+                kwargs,
                 robot_uids=robot_uids,
                 reconfiguration_freq=reconfiguration_freq,
                 num_envs=num_envs,
-                **kwargs,
             )
 
         def _builder(self, model_id: str) -> Any:
@@ -310,10 +308,7 @@ def _register() -> None:
             )
             self._hidden_objects.append(self.goal_site)
 
-    _PickSingleObjectEnv.__name__ = _PickSingleObjectEnv.__qualname__ = "PickSingleObjectEnv"
-    if ENV_ID not in REGISTERED_ENVS:
-        register_env(ENV_ID, max_episode_steps=100)(_PickSingleObjectEnv)
-    PickSingleObjectEnv = _PickSingleObjectEnv
+    PickSingleObjectEnv = register_task(ENV_ID, _PickSingleObjectEnv, "PickSingleObjectEnv")
 
 
 PickSingleObjectEnv: Any = None  # the ManiSkill env class, set by _register()

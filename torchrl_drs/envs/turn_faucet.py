@@ -96,13 +96,13 @@ def _register() -> None:
 
     ensure_vulkan_icd()
     import sapien
-    from mani_skill.envs.sapien_env import BaseEnv
     from mani_skill.envs.tasks.tabletop.turn_faucet import TurnFaucetEnv
     from mani_skill.utils import common, sapien_utils
-    from mani_skill.utils.registration import REGISTERED_ENVS, register_env
     from mani_skill.utils.scene_builder.table.scene_builder import TableSceneBuilder
     from mani_skill.utils.structs.articulation import Articulation
     from mani_skill.utils.structs.link import Link
+
+    from torchrl_drs.envs._maniskill_tasks import init_base_env, register_task
 
     class _TurnFaucetSetEnv(TurnFaucetEnv):
         """ManiSkill's TurnFaucet on a chosen faucet set (see the module docs).
@@ -141,15 +141,13 @@ def _register() -> None:
             self.robot_init_qpos_noise = robot_init_qpos_noise
             self.train_info = table
             self.all_model_ids = np.array(list(table))
-            if reconfiguration_freq is None:
-                reconfiguration_freq = 1 if num_envs == 1 else 0
-            BaseEnv.__init__(
+            init_base_env(
                 self,
-                *args,
+                args,
+                kwargs,
                 robot_uids=robot_uids,
                 reconfiguration_freq=reconfiguration_freq,
                 num_envs=num_envs,
-                **kwargs,
             )
 
         def _builder(self, model_id: str) -> Any:
@@ -258,10 +256,7 @@ def _register() -> None:
         ) -> torch.Tensor:
             return self.compute_dense_reward(obs, action, info) / 4.0
 
-    _TurnFaucetSetEnv.__name__ = _TurnFaucetSetEnv.__qualname__ = "TurnFaucetSetEnv"
-    if ENV_ID not in REGISTERED_ENVS:
-        register_env(ENV_ID, max_episode_steps=100)(_TurnFaucetSetEnv)
-    TurnFaucetSetEnv = _TurnFaucetSetEnv
+    TurnFaucetSetEnv = register_task(ENV_ID, _TurnFaucetSetEnv, "TurnFaucetSetEnv")
 
 
 TurnFaucetSetEnv: Any = None  # the ManiSkill env class, set by _register()
