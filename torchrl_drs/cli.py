@@ -35,20 +35,23 @@ reuse = hydra.main(version_base=None, config_path=CONFIG_PATH, config_name="reus
 def demos(argv: list[str] | None = None) -> None:
     """``drs-demos FAMILY``: scripted success demos of a ManiSkill family, in ManiSkill's .h5 format.
 
-    ``pick_place`` (``--objects``, ``--split``) or ``turn_faucet`` (``--faucets``,
-    ``--split``); the file goes to ``--out`` (a .json beside it) and is what
+    ``pick_place`` (``--objects``, ``--split``), ``turn_faucet`` (``--faucets``,
+    ``--split``) or ``open_cabinet_door`` (``--cabinets``, ``--split``); the file goes to ``--out`` (a .json beside it) and is what
     ``drs-learn ... demos=<file>.h5`` reads.
 
     Examples:
         >>> demos(["pick_place", "--num", "100", "--out", "demos/pick_place_train.h5"])  # doctest: +SKIP
     """
     parser = argparse.ArgumentParser(prog="drs-demos", description=demos.__doc__.splitlines()[0])
-    parser.add_argument("family", choices=("pick_place", "turn_faucet"))
+    parser.add_argument("family", choices=("pick_place", "turn_faucet", "open_cabinet_door"))
     parser.add_argument("--num", type=int, default=100, help="successful episodes to save")
     parser.add_argument("--out", default=None, help=".h5 path (default: demos/<family>_<split>.h5)")
     parser.add_argument("--split", default="train", choices=("train", "test"))
     parser.add_argument("--objects", default="generated", help="pick_place: generated|ycb|egad")
     parser.add_argument("--faucets", default="generated", help="turn_faucet: generated|partnet")
+    parser.add_argument(
+        "--cabinets", default="generated", help="open_cabinet_door: generated|partnet"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-attempts", type=int, default=None)
     args = parser.parse_args(argv)
@@ -58,7 +61,11 @@ def demos(argv: list[str] | None = None) -> None:
         from torchrl_drs.envs.pick_place import make_demos
 
         make_demos(args.num, out, objects=args.objects, **common)
-    else:
+    elif args.family == "turn_faucet":
         from torchrl_drs.envs.turn_faucet import make_demos
 
         make_demos(args.num, out, faucets=args.faucets, **common)
+    else:
+        from torchrl_drs.envs.open_cabinet_door import make_demos
+
+        make_demos(args.num, out, cabinets=args.cabinets, **common)

@@ -80,6 +80,7 @@ def _import_maniskill() -> None:
     ensure_vulkan_icd()  # before SAPIEN creates its render device
     import mani_skill.envs  # noqa: F401  (registers the envs)
 
+    import torchrl_drs.envs.open_cabinet_door  # noqa: F401  (ours: OpenCabinetDoorSet-v1)
     import torchrl_drs.envs.pick_place  # noqa: F401  (registers ours: PickSingleObject-v1)
     import torchrl_drs.envs.turn_faucet  # noqa: F401  (registers ours: TurnFaucetSet-v1)
 
