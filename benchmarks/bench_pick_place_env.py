@@ -1,4 +1,4 @@
-"""Env-steps/s of our ManiSkill families (pick-and-place, turn-faucet) vs ``PickCube-v1``, side by side.
+"""Env-steps/s of our ManiSkill families (pick-and-place, turn-faucet, cabinet door) vs ``PickCube-v1``.
 
 All variants are :class:`torchrl_drs.envs.ManiSkillEnv` with ``--num-envs`` CPU envs,
 stage indicators appended (as in training), driven by ``step_and_maybe_reset`` with
@@ -11,7 +11,9 @@ steps/s per variant (best block and median) and the ratio to PickCube (best vs b
   new object every 4 episodes per env (the task configs' default);
 - ``train-rf1``: a new object every episode (ManiSkill's default for one env);
 - ``faucet-rf4``: ``TurnFaucetSet-v1`` on the generated training faucets
-  (``pd_ee_delta_pose``), a new faucet every 4 episodes.
+  (``pd_ee_delta_pose``), a new faucet every 4 episodes;
+- ``door-rf4``: ``OpenCabinetDoorSet-v1`` (Fetch, ``pd_joint_vel``) on the generated
+  training cabinets, a new cabinet and door every 4 episodes.
 
     OMP_NUM_THREADS=1 python benchmarks/bench_pick_place_env.py     # about 2 minutes
 """
@@ -35,9 +37,13 @@ VARIANTS = {
     "test-rf4": ("PickSingleObject-v1", {"split": "test", "reconfiguration_freq": 4}),
     "train-rf1": ("PickSingleObject-v1", {"split": "train", "reconfiguration_freq": 1}),
     "faucet-rf4": ("TurnFaucetSet-v1", {"split": "train", "reconfiguration_freq": 4}),
+    "door-rf4": ("OpenCabinetDoorSet-v1", {"split": "train", "reconfiguration_freq": 4}),
 }
-INDICATORS = {"TurnFaucetSet-v1": {"moving": "handle_moving"}}
-CONTROL = {"TurnFaucetSet-v1": "pd_ee_delta_pose"}
+INDICATORS = {
+    "TurnFaucetSet-v1": {"moving": "handle_moving"},
+    "OpenCabinetDoorSet-v1": {"grasped": "handle_grasped", "open": "open_enough"},
+}
+CONTROL = {"TurnFaucetSet-v1": "pd_ee_delta_pose", "OpenCabinetDoorSet-v1": "pd_joint_vel"}
 
 
 def make(env_id: str, kwargs: dict, num_envs: int) -> TransformedEnv:

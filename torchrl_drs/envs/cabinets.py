@@ -24,8 +24,6 @@ kicked open from the side).
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import os
 from pathlib import Path
@@ -33,8 +31,9 @@ from typing import Any
 
 import numpy as np
 
-from torchrl_drs.envs.faucets import _box, _cylinder
-from torchrl_drs.envs.objects import build_folder, object_cache_dir
+from torchrl_drs.envs._partnet_layout import box as _box
+from torchrl_drs.envs._partnet_layout import cylinder as _cylinder
+from torchrl_drs.envs._partnet_layout import write_partnet_set
 
 __all__ = ["CABINET_SETS", "INFO_FILE", "generate_cabinet_set"]
 
@@ -208,31 +207,18 @@ def generate_cabinet_set(
         >>> sorted(info), info["cabinet-train-000"]["num_target_links"]
         (['cabinet-train-000', 'cabinet-train-001'], 2)
     """
-    if split not in CABINET_SETS:
-        raise ValueError(f"cabinet split must be one of {sorted(CABINET_SETS)}, got {split!r}.")
-    default_n, default_seed = CABINET_SETS[split]
-    n = default_n if n is None else int(n)
-    seed = default_seed if seed is None else int(seed)
-    parent = Path(root) if root is not None else object_cache_dir()
-    key = hashlib.sha1(f"cabinet-{split}-{n}-{seed}-v{_VERSION}".encode()).hexdigest()[:10]
-    folder = parent / f"cabinets-{split}-n{n}-s{seed}-{key}"
-    if (folder / INFO_FILE).is_file():
-        return folder
-    rng = np.random.default_rng(seed)
-    with build_folder(folder) as tmp:
-        info: dict[str, Any] = {}
-        for i in range(n):
-            model_id = f"cabinet-{split}-{i:03d}"
-            d = _design(rng, i)
-            out = tmp / "dataset" / model_id
-            out.mkdir(parents=True)
-            (out / "mobility_cvx.urdf").write_text(_urdf(model_id, d))
-            info[model_id] = {
-                "num_target_links": len(d["doors"]),
-                "partnet_mobility_id": model_id,
-                "scale": 1.0,
-                "density": d["density"],
-                "design": d,
-            }
-        (tmp / INFO_FILE).write_text(json.dumps(info, indent=1))
-    return folder
+    return write_partnet_set(
+        "cabinet", split, CABINET_SETS, INFO_FILE, _VERSION, _model, n, seed, root
+    )
+
+
+def _model(rng: np.random.Generator, index: int, model_id: str) -> tuple[str, dict[str, Any]]:
+    d = _design(rng, index)
+    entry = {
+        "num_target_links": len(d["doors"]),
+        "partnet_mobility_id": model_id,
+        "scale": 1.0,
+        "density": d["density"],
+        "design": d,
+    }
+    return _urdf(model_id, d), entry

@@ -19,8 +19,6 @@ turn every handle to its target by force).
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import os
 from pathlib import Path
@@ -28,7 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from torchrl_drs.envs.objects import build_folder, object_cache_dir
+from torchrl_drs.envs._partnet_layout import box as _box
+from torchrl_drs.envs._partnet_layout import cylinder as _cylinder
+from torchrl_drs.envs._partnet_layout import write_partnet_set
 
 __all__ = ["FAUCET_SETS", "INFO_FILE", "generate_faucet_set", "handle_tip"]
 
@@ -37,22 +37,6 @@ FAUCET_SETS: dict[str, tuple[int, int]] = {"train": (10, 0), "test": (50, 1)}
 INFO_FILE = "info_faucet_train.json"  # the file name ManiSkill's TurnFaucet reads
 _VERSION = 3
 STYLES = ("lever", "cross", "T")
-
-
-def _box(
-    size: tuple[float, float, float], xyz: tuple[float, float, float], rpy=(0.0, 0.0, 0.0)
-) -> str:
-    origin = f'<origin xyz="{xyz[0]:.5f} {xyz[1]:.5f} {xyz[2]:.5f}" rpy="{rpy[0]:.5f} {rpy[1]:.5f} {rpy[2]:.5f}"/>'
-    geom = f'<geometry><box size="{size[0]:.5f} {size[1]:.5f} {size[2]:.5f}"/></geometry>'
-    return f"<visual>{origin}{geom}</visual><collision>{origin}{geom}</collision>"
-
-
-def _cylinder(
-    radius: float, length: float, xyz: tuple[float, float, float], rpy=(0.0, 0.0, 0.0)
-) -> str:
-    origin = f'<origin xyz="{xyz[0]:.5f} {xyz[1]:.5f} {xyz[2]:.5f}" rpy="{rpy[0]:.5f} {rpy[1]:.5f} {rpy[2]:.5f}"/>'
-    geom = f'<geometry><cylinder radius="{radius:.5f}" length="{length:.5f}"/></geometry>'
-    return f"<visual>{origin}{geom}</visual><collision>{origin}{geom}</collision>"
 
 
 def _design(rng: np.random.Generator, index: int) -> dict[str, Any]:
@@ -151,40 +135,21 @@ def generate_faucet_set(
         >>> sorted(info), info["faucet-train-000"]["semantics"][0]
         (['faucet-train-000', 'faucet-train-001'], ['link_handle', 'hinge', 'switch'])
     """
-    if split not in FAUCET_SETS:
-        raise ValueError(f"faucet split must be one of {sorted(FAUCET_SETS)}, got {split!r}.")
-    default_n, default_seed = FAUCET_SETS[split]
-    n = default_n if n is None else int(n)
-    seed = default_seed if seed is None else int(seed)
-    parent = Path(root) if root is not None else object_cache_dir()
-    key = hashlib.sha1(f"faucet-{split}-{n}-{seed}-v{_VERSION}".encode()).hexdigest()[:10]
-    folder = parent / f"faucets-{split}-n{n}-s{seed}-{key}"
-    if (folder / INFO_FILE).is_file():
-        return folder
-    rng = np.random.default_rng(seed)
-    with build_folder(folder) as tmp:
-        info: dict[str, Any] = {}
-        for i in range(n):
-            model_id = f"faucet-{split}-{i:03d}"
-            d = _design(rng, i)
-            out = tmp / "dataset" / model_id
-            out.mkdir(parents=True)
-            (out / "mobility_cvx.urdf").write_text(_urdf(model_id, d))
-            reach = d["column_radius"] + d["spout_length"] + d["handle_length"]
-            height = d["column_height"] + d["handle_rise"] + d["handle_length"]
-            info[model_id] = {
-                "bbox": {
-                    "min": [d["x"] - reach, -reach, 0.0],
-                    "max": [d["x"] + reach, reach, height],
-                },
-                "offset": [0.0, 0.0, 0.0],
-                "scale": 1.0,
-                "semantics": [
-                    ["link_handle", "hinge", "switch"],
-                    ["link_base", "static", "faucet_base"],
-                ],
-                "density": d["density"],
-                "design": d,
-            }
-        (tmp / INFO_FILE).write_text(json.dumps(info, indent=1))
-    return folder
+    return write_partnet_set(
+        "faucet", split, FAUCET_SETS, INFO_FILE, _VERSION, _model, n, seed, root
+    )
+
+
+def _model(rng: np.random.Generator, index: int, model_id: str) -> tuple[str, dict[str, Any]]:
+    d = _design(rng, index)
+    reach = d["column_radius"] + d["spout_length"] + d["handle_length"]
+    height = d["column_height"] + d["handle_rise"] + d["handle_length"]
+    entry = {
+        "bbox": {"min": [d["x"] - reach, -reach, 0.0], "max": [d["x"] + reach, reach, height]},
+        "offset": [0.0, 0.0, 0.0],
+        "scale": 1.0,
+        "semantics": [["link_handle", "hinge", "switch"], ["link_base", "static", "faucet_base"]],
+        "density": d["density"],
+        "design": d,
+    }
+    return _urdf(model_id, d), entry

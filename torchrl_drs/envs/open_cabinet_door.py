@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from torchrl_drs.envs._partnet_layout import load_partnet_set
 from torchrl_drs.envs.cabinets import generate_cabinet_set, handle_centre
 
 __all__ = [
@@ -87,9 +88,9 @@ def cabinet_set(
     import json
 
     if cabinets == "generated":
-        folder = generate_cabinet_set(split, root=cache)
-        table = json.loads((folder / "info_cabinet_door_train.json").read_text())
-        return table, {m: folder / "dataset" / m / "mobility_cvx.urdf" for m in table}
+        return load_partnet_set(
+            generate_cabinet_set(split, root=cache), "info_cabinet_door_train.json"
+        )
     from mani_skill import ASSET_DIR, PACKAGE_ASSET_DIR
 
     table = json.loads(
@@ -118,11 +119,16 @@ def _register() -> None:
         CABINET_COLLISION_BIT,
         OpenCabinetDoorEnv,
     )
-    from mani_skill.utils import common, sapien_utils
+    from mani_skill.utils import common
     from mani_skill.utils.building import actors
     from mani_skill.utils.structs import Articulation, Link
 
-    from torchrl_drs.envs._maniskill_tasks import init_base_env, register_task
+    from torchrl_drs.envs._maniskill_tasks import (
+        init_base_env,
+        partnet_builder,
+        register_task,
+        select_models,
+    )
 
     class _OpenCabinetDoorSetEnv(OpenCabinetDoorEnv):
         """ManiSkill's OpenCabinetDoor on a chosen cabinet set (see the module docs).
@@ -148,14 +154,7 @@ def _register() -> None:
             **kwargs: Any,
         ) -> None:
             table, self.urdf_paths = cabinet_set(cabinets, split, cache=cabinet_cache)
-            if model_ids is not None:
-                unknown = [m for m in model_ids if m not in table]
-                if unknown:
-                    raise ValueError(
-                        f"model_ids: {unknown[:5]} are not in the {cabinets!r} {split} cabinet "
-                        f"set ({len(table)} models, e.g. {list(table)[:3]})."
-                    )
-                table = {m: table[m] for m in model_ids}
+            table = select_models(table, model_ids, f"{cabinets!r} {split} cabinet set")
             # OpenCabinetDrawerEnv.__init__ reads ManiSkill's own table; its other lines follow.
             self.model_table = table
             self.robot_init_qpos_noise = robot_init_qpos_noise
@@ -170,17 +169,10 @@ def _register() -> None:
             )
 
         def _builder(self, model_id: str) -> Any:
-            # ManiSkill's get_partnet_mobility_builder, reading this set's URDF path.
             info = self.model_table[model_id]
-            loader = self.scene.create_urdf_loader()
-            loader.fix_root_link = True
-            loader.scale = info["scale"]
-            loader.load_multiple_collisions_from_file = True
-            config = dict(material=dict(static_friction=1, dynamic_friction=1, restitution=0))
-            if "density" in info:
-                config["density"] = info["density"]
-            sapien_utils.apply_urdf_config(loader, sapien_utils.parse_urdf_config(config))
-            return loader.parse(str(self.urdf_paths[model_id]))["articulation_builders"][0]
+            return partnet_builder(
+                self.scene, self.urdf_paths[model_id], info["scale"], info.get("density")
+            )
 
         def _load_cabinets(self, joint_types: list[str]) -> None:
             # OpenCabinetDrawerEnv._load_cabinets with the builder above; it also keeps,

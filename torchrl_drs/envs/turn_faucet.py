@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from torchrl_drs.envs._partnet_layout import load_partnet_set
 from torchrl_drs.envs.faucets import generate_faucet_set, handle_tip
 
 __all__ = [
@@ -69,9 +70,7 @@ def faucet_set(
     import json
 
     if faucets == "generated":
-        folder = generate_faucet_set(split, root=cache)
-        table = json.loads((folder / "info_faucet_train.json").read_text())
-        return table, {m: folder / "dataset" / m / "mobility_cvx.urdf" for m in table}
+        return load_partnet_set(generate_faucet_set(split, root=cache), "info_faucet_train.json")
     from mani_skill import ASSET_DIR, PACKAGE_ASSET_DIR
 
     table = json.loads(
@@ -97,12 +96,17 @@ def _register() -> None:
     ensure_vulkan_icd()
     import sapien
     from mani_skill.envs.tasks.tabletop.turn_faucet import TurnFaucetEnv
-    from mani_skill.utils import common, sapien_utils
+    from mani_skill.utils import common
     from mani_skill.utils.scene_builder.table.scene_builder import TableSceneBuilder
     from mani_skill.utils.structs.articulation import Articulation
     from mani_skill.utils.structs.link import Link
 
-    from torchrl_drs.envs._maniskill_tasks import init_base_env, register_task
+    from torchrl_drs.envs._maniskill_tasks import (
+        init_base_env,
+        partnet_builder,
+        register_task,
+        select_models,
+    )
 
     class _TurnFaucetSetEnv(TurnFaucetEnv):
         """ManiSkill's TurnFaucet on a chosen faucet set (see the module docs).
@@ -129,14 +133,7 @@ def _register() -> None:
             **kwargs: Any,
         ) -> None:
             table, self.urdf_paths = faucet_set(faucets, split, cache=faucet_cache)
-            if model_ids is not None:
-                unknown = [m for m in model_ids if m not in table]
-                if unknown:
-                    raise ValueError(
-                        f"model_ids: {unknown[:5]} are not in the {faucets!r} {split} faucet set "
-                        f"({len(table)} models, e.g. {list(table)[:3]})."
-                    )
-                table = {m: table[m] for m in model_ids}
+            table = select_models(table, model_ids, f"{faucets!r} {split} faucet set")
             # TurnFaucetEnv.__init__ reads ManiSkill's own table; its other lines follow.
             self.robot_init_qpos_noise = robot_init_qpos_noise
             self.train_info = table
@@ -151,20 +148,10 @@ def _register() -> None:
             )
 
         def _builder(self, model_id: str) -> Any:
-            # ManiSkill's get_partnet_mobility_builder, reading this set's URDF path.
             info = self.train_info[model_id]
-            loader = self.scene.create_urdf_loader()
-            loader.fix_root_link = True
-            loader.scale = info["scale"]
-            loader.load_multiple_collisions_from_file = True
-            config = sapien_utils.parse_urdf_config(
-                dict(
-                    material=dict(static_friction=1, dynamic_friction=1, restitution=0),
-                    density=info.get("density", 8e3),
-                )
+            return partnet_builder(
+                self.scene, self.urdf_paths[model_id], info["scale"], info.get("density", 8e3)
             )
-            sapien_utils.apply_urdf_config(loader, config)
-            return loader.parse(str(self.urdf_paths[model_id]))["articulation_builders"][0]
 
         def _load_scene(self, options: dict) -> None:
             # TurnFaucetEnv._load_scene with the builder above and, for generated
