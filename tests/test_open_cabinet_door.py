@@ -188,6 +188,66 @@ def test_cabinet_set_errors(tmp_path, monkeypatch):
         _env("train", ["not-a-cabinet"])
 
 
+def _partnet_like(root, ids=("1000", "1065")):
+    """PartNet-Mobility's layout by hand: the handle is a visual named "handle" of its door."""
+    from torchrl_drs.envs._partnet_layout import box
+
+    def door(k: int, y: float, axis: int) -> str:
+        side = -1 if axis < 0 else 1
+        panel = box((0.02, 0.3, 0.5), (0.01, 0.15 * side, 0.0))
+        handle = box((0.02, 0.02, 0.12), (-0.04, 0.25 * side, 0.0))
+        handle = handle.replace("<visual>", '<visual name="handle">', 1)
+        return (
+            f'<joint name="j{k}" type="revolute"><parent link="body"/><child link="door{k}"/>'
+            f'<origin xyz="-0.22 {y} 0.5"/><axis xyz="0 0 {axis}"/>'
+            '<limit lower="0" upper="1.5" effort="1" velocity="1"/></joint>'
+            f'<link name="door{k}">{panel}{handle}</link>'
+        )
+
+    body = box((0.4, 0.62, 0.9), (0.0, 0.0, 0.45))
+    urdf = f'<robot name="c"><link name="body">{body}</link>{door(0, 0.3, -1)}{door(1, -0.3, 1)}</robot>'
+    for m in ids:
+        folder = root / "partnet_mobility" / "dataset" / m
+        folder.mkdir(parents=True)
+        (folder / "mobility_cvx.urdf").write_text(urdf)
+
+
+def test_partnet_cabinets_find_handles_by_their_meshes(tmp_path, monkeypatch):
+    """cabinets=partnet on files in PartNet-Mobility's layout (made here: no downloads)."""
+    import mani_skill
+
+    _partnet_like(tmp_path)
+    monkeypatch.setattr(mani_skill, "ASSET_DIR", tmp_path)
+    with pytest.warns(UserWarning, match="render_backend"):
+        env = gym.make(
+            oc.ENV_ID,
+            num_envs=1,
+            obs_mode="state",
+            control_mode="pd_joint_vel",
+            render_backend="none",
+            sim_backend="physx_cpu",
+            cabinets="partnet",
+            split="train",
+            max_episode_steps=200,
+        )
+    base = env.unwrapped
+    obs, _ = env.reset(seed=1, options=dict(reconfigure=True))
+    scale = json.loads(
+        (
+            mani_skill.PACKAGE_ASSET_DIR / "partnet_mobility/meta/info_cabinet_door_train.json"
+        ).read_text()
+    )[base.model_ids_loaded[0]]["scale"]
+    side = 1 if base.handle_link._objs[0].name.endswith("door1") else -1
+    expected = torch.tensor([[-0.04, 0.25 * side, 0.0]]) * scale  # the handle box's centre
+    assert torch.allclose(base.handle_link_pos, expected, atol=1e-4)
+    assert base.handle_vertical.item() == 1.0 and obs.shape == (1, 70)
+    assert base.grasp_link._objs[0] is base.handle_link._objs[0]  # the door link itself
+    # the script grasps the handle (a contact with the door link) and opens the door
+    first, _, _ = _first_steps(env, oc.scripted_action, 200, seed=1)
+    assert first["handle_grasped"] < first["open_enough"] <= first["success"], first
+    env.close()
+
+
 def test_scripted_demos_record_and_convert(tmp_path):
     from torchrl_drs.demos import load_maniskill_demos
 

@@ -39,6 +39,7 @@ which applies to doors as it is (their angles start at 0, like ManiSkill's).
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -155,6 +156,16 @@ def _register() -> None:
         ) -> None:
             table, self.urdf_paths = cabinet_set(cabinets, split, cache=cabinet_cache)
             table = select_models(table, model_ids, f"{cabinets!r} {split} cabinet set")
+            if cabinets == "partnet" and kwargs.get("render_backend") == "none":
+                # PartNet-Mobility handles are meshes of the door link, found (ManiSkill's
+                # way) by their render shapes' names: they need a render system.
+                gpu = str(kwargs.get("sim_backend", "")).startswith(("physx_cuda", "gpu"))
+                kwargs["render_backend"] = "gpu" if gpu else "cpu"
+                warnings.warn(
+                    "cabinets='partnet': render_backend='none' has no render meshes to find "
+                    f"the handles in; using render_backend={kwargs['render_backend']!r}.",
+                    stacklevel=2,
+                )
             # OpenCabinetDrawerEnv.__init__ reads ManiSkill's own table; its other lines follow.
             self.model_table = table
             self.robot_init_qpos_noise = robot_init_qpos_noise
