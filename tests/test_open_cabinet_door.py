@@ -171,6 +171,17 @@ def test_observation_holds_the_references_extras():
         extra["finger_handle_dist"], torch.linalg.norm(fingers - handle[:, None], dim=-1)
     )
     assert obs.shape == (1, 70) and env.action_space.shape == (13,)
+    # the orientation flag follows the design, for every door of both sets
+    for split in ("train", "test"):
+        table, _ = oc.cabinet_set("generated", split)
+        env2 = _env(split)
+        for seed in range(4):
+            env2.reset(seed=seed, options=dict(reconfigure=True))
+            b = env2.unwrapped
+            doors = table[b.model_ids_loaded[0]]["design"]["doors"]
+            spec = next(d for d in doors if b.handle_link._objs[0].name.endswith(d["link"]))
+            assert b.handle_vertical.item() == float(spec["handle"]["orientation"] == "vertical")
+        env2.close()
     env.close()
 
 
@@ -188,24 +199,40 @@ def test_cabinet_set_errors(tmp_path, monkeypatch):
         _env("train", ["not-a-cabinet"])
 
 
+def _local(x: float, y: float, z: float) -> tuple[float, float, float]:
+    # a cabinet-frame vector in PartNet-Mobility's link frames (root joint rpy = pi/2, 0, -pi/2:
+    # link y is up, link z points out of the cabinet's front, towards -x)
+    return (-y, z, -x)
+
+
 def _partnet_like(root, ids=("1000", "1065")):
-    """PartNet-Mobility's layout by hand: the handle is a visual named "handle" of its door."""
+    """PartNet-Mobility's layout and conventions by hand: y-up link frames under a rotated
+    root joint, the handle a visual named "handle" of its door link."""
     from torchrl_drs.envs._partnet_layout import box
+
+    def cbox(size, xyz):  # a box given in the cabinet frame
+        return box(tuple(abs(v) for v in _local(*size)), _local(*xyz))
 
     def door(k: int, y: float, axis: int) -> str:
         side = -1 if axis < 0 else 1
-        panel = box((0.02, 0.3, 0.5), (0.01, 0.15 * side, 0.0))
-        handle = box((0.02, 0.02, 0.12), (-0.04, 0.25 * side, 0.0))
+        panel = cbox((0.02, 0.3, 0.5), (0.01, 0.15 * side, 0.0))
+        handle = cbox((0.02, 0.02, 0.12), (-0.04, 0.25 * side, 0.0))
         handle = handle.replace("<visual>", '<visual name="handle">', 1)
+        origin = " ".join(f"{v:.5f}" for v in _local(-0.22, y, 0.5))
+        ax = " ".join(f"{v:g}" for v in _local(0.0, 0.0, axis))
         return (
             f'<joint name="j{k}" type="revolute"><parent link="body"/><child link="door{k}"/>'
-            f'<origin xyz="-0.22 {y} 0.5"/><axis xyz="0 0 {axis}"/>'
+            f'<origin xyz="{origin}"/><axis xyz="{ax}"/>'
             '<limit lower="0" upper="1.5" effort="1" velocity="1"/></joint>'
             f'<link name="door{k}">{panel}{handle}</link>'
         )
 
-    body = box((0.4, 0.62, 0.9), (0.0, 0.0, 0.45))
-    urdf = f'<robot name="c"><link name="body">{body}</link>{door(0, 0.3, -1)}{door(1, -0.3, 1)}</robot>'
+    body = cbox((0.4, 0.62, 0.9), (0.0, 0.0, 0.45))
+    urdf = (
+        '<robot name="c"><link name="base"/><joint name="root" type="fixed"><parent link="base"/>'
+        '<child link="body"/><origin rpy="1.570796 0 -1.570796"/></joint>'
+        f'<link name="body">{body}</link>{door(0, 0.3, -1)}{door(1, -0.3, 1)}</robot>'
+    )
     for m in ids:
         folder = root / "partnet_mobility" / "dataset" / m
         folder.mkdir(parents=True)
@@ -238,7 +265,7 @@ def test_partnet_cabinets_find_handles_by_their_meshes(tmp_path, monkeypatch):
         ).read_text()
     )[base.model_ids_loaded[0]]["scale"]
     side = 1 if base.handle_link._objs[0].name.endswith("door1") else -1
-    expected = torch.tensor([[-0.04, 0.25 * side, 0.0]]) * scale  # the handle box's centre
+    expected = torch.tensor([_local(-0.04, 0.25 * side, 0.0)]) * scale  # the handle's centre
     assert torch.allclose(base.handle_link_pos, expected, atol=1e-4)
     assert base.handle_vertical.item() == 1.0 and obs.shape == (1, 70)
     assert base.grasp_link._objs[0] is base.handle_link._objs[0]  # the door link itself

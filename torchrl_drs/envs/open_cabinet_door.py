@@ -98,7 +98,11 @@ def cabinet_set(
         (PACKAGE_ASSET_DIR / "partnet_mobility/meta/info_cabinet_door_train.json").read_text()
     )
     ids = PARTNET_TRAIN_IDS if split == "train" else PARTNET_TEST_IDS
-    urdfs = {m: Path(ASSET_DIR) / "partnet_mobility/dataset" / m / "mobility_cvx.urdf" for m in ids}
+    dataset = Path(ASSET_DIR) / "partnet_mobility/dataset"
+    urdfs = {m: dataset / m / "mobility_cvx.urdf" for m in ids}
+    for m, path in urdfs.items():  # ManiSkill's loader falls back to the same file
+        if not path.is_file() and (path.parent / "mobility_fixed.urdf").is_file():
+            urdfs[m] = path.parent / "mobility_fixed.urdf"
     missing = [m for m, p in urdfs.items() if not p.is_file()]
     if missing:
         raise FileNotFoundError(
@@ -159,8 +163,7 @@ def _register() -> None:
             if cabinets == "partnet" and kwargs.get("render_backend") == "none":
                 # PartNet-Mobility handles are meshes of the door link, found (ManiSkill's
                 # way) by their render shapes' names: they need a render system.
-                gpu = str(kwargs.get("sim_backend", "")).startswith(("physx_cuda", "gpu"))
-                kwargs["render_backend"] = "gpu" if gpu else "cpu"
+                kwargs["render_backend"] = "gpu" if torch.cuda.is_available() else "cpu"
                 warnings.warn(
                     "cabinets='partnet': render_backend='none' has no render meshes to find "
                     f"the handles in; using render_backend={kwargs['render_backend']!r}.",
@@ -189,11 +192,11 @@ def _register() -> None:
             # OpenCabinetDrawerEnv._load_cabinets with the builder above; it also keeps,
             # per scene, the link to grasp (generated: the handle link; PartNet-Mobility,
             # whose handles are meshes of the door link: the door link), the handle's
-            # centre in the door's frame and orientation, and applies each generated
-            # door's own joint friction and damping.
+            # centre and extents in the door's frame, and gives every generated door its
+            # own joint friction and damping.
             model_ids = self._batched_episode_rng.choice(self.all_model_ids)
             link_ids = self._batched_episode_rng.randint(0, 2**31)
-            self._cabinets, doors, grips, centres, vertical = [], [], [], [], []
+            self._cabinets, doors, grips, centres, extents = [], [], [], [], []
             self.model_ids_loaded = [str(m) for m in model_ids]
             for i, model_id in enumerate(self.model_ids_loaded):
                 builder = self._builder(model_id)
@@ -213,20 +216,24 @@ def _register() -> None:
                 doors.append(door)
                 design = self.model_table[model_id].get("design")
                 if design is not None:
+                    for spec in design["doors"]:
+                        joint = cabinet.links_map[spec["link"]].joint
+                        joint.set_friction(spec["friction"])
+                        joint.set_drive_properties(0.0, spec["damping"])
                     spec = next(d for d in design["doors"] if door.name.endswith(d["link"]))
                     grips.append(cabinet.links_map[spec["handle_link"]])
                     centres.append(handle_centre(spec))
-                    vertical.append(spec["handle"]["orientation"] == "vertical")
-                    door.joint.set_friction(spec["friction"])
-                    door.joint.set_drive_properties(0.0, spec["damping"])
+                    hd = spec["handle"]
+                    thick, length = 2 * hd["radius"], hd["length"]
+                    vertical = hd["orientation"] == "vertical"
+                    extents.append((thick, thick, length) if vertical else (thick, length, thick))
                 else:
                     mesh = door.generate_mesh(
                         filter=lambda _, shape: "handle" in shape.name, mesh_name="handle"
                     )[0]
                     grips.append(door)
                     centres.append(mesh.bounding_box.center_mass)
-                    extents = mesh.bounding_box.extents
-                    vertical.append(bool(extents[2] >= max(extents[0], extents[1])))
+                    extents.append(mesh.bounding_box.extents)
             self.cabinet = Articulation.merge(self._cabinets, name="cabinet")
             self.add_to_state_dict_registry(self.cabinet)
             self.handle_link = Link.merge(doors, name="handle_link")  # ManiSkill's name: the door
@@ -239,7 +246,7 @@ def _register() -> None:
             )
             self.grasp_link.name = "grasp_link"
             self.handle_link_pos = common.to_tensor(np.array(centres), device=self.device).float()
-            self.handle_vertical = torch.tensor(vertical, device=self.device).float()[:, None]
+            self._handle_extents = common.to_tensor(np.array(extents), device=self.device).float()
             self.handle_link_goal = actors.build_sphere(
                 self.scene,
                 radius=0.02,
@@ -249,6 +256,17 @@ def _register() -> None:
                 add_collision=False,
                 initial_pose=sapien.Pose(p=[0, 0, 0], q=[1, 0, 0, 0]),
             )
+
+        def _after_reconfigure(self, options: dict) -> None:
+            super()._after_reconfigure(options)  # cabinet heights, target_qpos
+            self.door_qmin = self.handle_link.joint.limits[..., 0].reshape(-1)  # once, not per step
+            # The handle's orientation in the world, from its extents in the door's frame
+            # (PartNet-Mobility's link frames are y-up; the generated ones are z-up). The
+            # doors are closed here, as built.
+            rot = self.handle_link.pose.to_transformation_matrix()[:, :3, :3]
+            world = (rot.abs() @ self._handle_extents[..., None]).squeeze(-1)
+            self.handle_vertical = (world[:, 2] >= world[:, :2].amax(-1)).float()[:, None]
+            self.door_rot_closed = rot
 
         def evaluate(self) -> dict[str, torch.Tensor]:
             info = super().evaluate()
@@ -260,7 +278,7 @@ def _register() -> None:
             if "state" not in self.obs_mode:
                 return obs
             door = self.handle_link
-            qmin = door.joint.limits[..., 0].reshape(-1)
+            qmin = self.door_qmin
             q = door.joint.qpos.reshape(-1)
             target = self.target_qpos.reshape(-1)
             fingers = (self.agent.finger1_link.pose.p, self.agent.finger2_link.pose.p)
@@ -418,8 +436,8 @@ def scripted_action(base: Any, phase: np.ndarray) -> tuple[torch.Tensor, np.ndar
     the gripper; 4 pull the handle round the hinge (the target leads the handle by
     0.6 rad along its arc, the gripper turning with the door, the base helping; a lost
     handle sends it back to phase 2); 5 hold still (the door must come to rest).
-    Succeeds within the 100-step horizon on about half of the episodes (the rest
-    within 200; see ``make_demos``).
+    Grasps every handle; opens the door within the 100-step horizon in about a third
+    of the training episodes (36% over 558) and more often on the test cabinets.
 
     Returns:
         the action ``[1, 13]`` and the next phase.
@@ -434,7 +452,7 @@ def scripted_action(base: Any, phase: np.ndarray) -> tuple[torch.Tensor, np.ndar
 
     st = _script_state(base)
     p = int(phase)
-    if p == 0 and int(base.elapsed_steps[0]) == 0:  # a new episode
+    if p == 0 and (int(base.elapsed_steps[0]) == 0 or "plan" not in st):  # a new episode
         st["plan"] = {}
     plan = st["plan"]
     robot = base.agent.robot
@@ -446,9 +464,11 @@ def scripted_action(base: Any, phase: np.ndarray) -> tuple[torch.Tensor, np.ndar
     door = base.handle_link
     hinge = door.joint.get_global_pose()
     axis = hinge.to_transformation_matrix()[0, :3, 0].numpy().astype(np.float64)
-    door_rot = _rotation(door.pose.raw_pose[0, 3:].numpy())
-    # gripper x = approach (into the door), y = finger closing: across the bar
-    grasp_rot = door_rot @ (
+    # the door's turn since it was closed (link frames differ between cabinet sets)
+    turned = _rotation(door.pose.raw_pose[0, 3:].numpy()) @ base.door_rot_closed[0].numpy().T
+    # gripper x = approach (into the cabinet, +x: ManiSkill faces its front to -x),
+    # y = finger closing: across the bar
+    grasp_rot = turned @ (
         np.eye(3)
         if bool(base.handle_vertical[0, 0])
         else Rotation.from_euler("x", 90, degrees=True).as_matrix()
@@ -542,8 +562,8 @@ def make_demos(
 
     :func:`torchrl_drs.demos.record_scripted_demos` on ``OpenCabinetDoorSet-v1``
     (``pd_joint_vel``, the family's own action space; state observations). The script
-    succeeds within the horizon on about half of the episodes, so ``max_attempts``
-    defaults to ``4 * num + 20``.
+    succeeds within the horizon on about a third of the training episodes, so
+    ``max_attempts`` defaults to ``4 * num + 20``.
 
     Examples:
         >>> import tempfile
