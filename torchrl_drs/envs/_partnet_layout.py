@@ -125,3 +125,48 @@ def load_partnet_set(folder: Path, info_file: str) -> tuple[dict[str, Any], dict
     """
     table = json.loads((folder / info_file).read_text())
     return table, {m: folder / "dataset" / m / URDF_NAME for m in table}
+
+
+def maniskill_partnet_table(info_file: str) -> dict[str, Any]:
+    """ManiSkill's own PartNet-Mobility model table (``<package assets>/partnet_mobility/meta``).
+
+    Examples:
+        >>> len(maniskill_partnet_table("info_cabinet_door_train.json"))
+        42
+    """
+    from mani_skill import PACKAGE_ASSET_DIR
+
+    return json.loads((PACKAGE_ASSET_DIR / "partnet_mobility/meta" / info_file).read_text())
+
+
+def downloaded_urdfs(ids: list[str], option: str, split: str, download_id: str) -> dict[str, Path]:
+    """The URDFs of downloaded PartNet-Mobility models, or an error naming the download.
+
+    As ManiSkill's loader, ``mobility_cvx.urdf`` first, else ``mobility_fixed.urdf``.
+    ``option`` and ``download_id`` name the config choice (e.g. ``faucets='partnet'``)
+    and ManiSkill's asset id in the error.
+
+    Examples:
+        >>> try:
+        ...     downloaded_urdfs(["no-such-id"], "cabinets", "train", "partnet_mobility_cabinet")
+        ... except FileNotFoundError as e:
+        ...     print(str(e).split(";")[0])
+        cabinets='partnet' needs the downloaded PartNet-Mobility models
+    """
+    from mani_skill import ASSET_DIR
+
+    dataset = Path(ASSET_DIR) / "partnet_mobility/dataset"
+    urdfs = {}
+    for m in ids:
+        path = dataset / m / URDF_NAME
+        fixed = path.parent / "mobility_fixed.urdf"
+        urdfs[m] = fixed if not path.is_file() and fixed.is_file() else path
+    missing = [m for m, p in urdfs.items() if not p.is_file()]
+    if missing:
+        raise FileNotFoundError(
+            f"{option}='partnet' needs the downloaded PartNet-Mobility models; {len(missing)} "
+            f"of {len(ids)} {split} models are missing under {dataset} (e.g. {missing[0]}). "
+            f"Fix: `python -m mani_skill.utils.download_asset {download_id}` (needs network), "
+            f"or {option}=generated to work offline."
+        )
+    return urdfs

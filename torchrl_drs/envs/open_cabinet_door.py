@@ -46,7 +46,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from torchrl_drs.envs._partnet_layout import load_partnet_set
+from torchrl_drs.envs._partnet_layout import (
+    downloaded_urdfs,
+    load_partnet_set,
+    maniskill_partnet_table,
+)
 from torchrl_drs.envs.cabinets import generate_cabinet_set, handle_centre
 
 __all__ = [
@@ -86,31 +90,14 @@ def cabinet_set(
         raise ValueError(f"cabinets must be one of {list(CABINET_CHOICES)}, got {cabinets!r}.")
     if split not in ("train", "test"):
         raise ValueError(f"split must be 'train' or 'test', got {split!r}.")
-    import json
 
     if cabinets == "generated":
         return load_partnet_set(
             generate_cabinet_set(split, root=cache), "info_cabinet_door_train.json"
         )
-    from mani_skill import ASSET_DIR, PACKAGE_ASSET_DIR
-
-    table = json.loads(
-        (PACKAGE_ASSET_DIR / "partnet_mobility/meta/info_cabinet_door_train.json").read_text()
-    )
-    ids = PARTNET_TRAIN_IDS if split == "train" else PARTNET_TEST_IDS
-    dataset = Path(ASSET_DIR) / "partnet_mobility/dataset"
-    urdfs = {m: dataset / m / "mobility_cvx.urdf" for m in ids}
-    for m, path in urdfs.items():  # ManiSkill's loader falls back to the same file
-        if not path.is_file() and (path.parent / "mobility_fixed.urdf").is_file():
-            urdfs[m] = path.parent / "mobility_fixed.urdf"
-    missing = [m for m, p in urdfs.items() if not p.is_file()]
-    if missing:
-        raise FileNotFoundError(
-            f"cabinets='partnet' needs the PartNet-Mobility cabinets; {len(missing)} of {len(ids)} "
-            f"{split} models are missing under {Path(ASSET_DIR) / 'partnet_mobility/dataset'} "
-            f"(e.g. {missing[0]}). Fix: `python -m mani_skill.utils.download_asset "
-            "partnet_mobility_cabinet` (needs network), or cabinets=generated to work offline."
-        )
+    table = maniskill_partnet_table("info_cabinet_door_train.json")
+    ids = list(PARTNET_TRAIN_IDS if split == "train" else PARTNET_TEST_IDS)
+    urdfs = downloaded_urdfs(ids, "cabinets", split, "partnet_mobility_cabinet")
     return {m: table[m] for m in ids}, urdfs
 
 

@@ -31,7 +31,11 @@ from typing import Any
 import numpy as np
 import torch
 
-from torchrl_drs.envs._partnet_layout import load_partnet_set
+from torchrl_drs.envs._partnet_layout import (
+    downloaded_urdfs,
+    load_partnet_set,
+    maniskill_partnet_table,
+)
 from torchrl_drs.envs.faucets import generate_faucet_set, handle_tip
 
 __all__ = [
@@ -67,25 +71,12 @@ def faucet_set(
         raise ValueError(f"faucets must be one of {list(FAUCET_CHOICES)}, got {faucets!r}.")
     if split not in ("train", "test"):
         raise ValueError(f"split must be 'train' or 'test', got {split!r}.")
-    import json
 
     if faucets == "generated":
         return load_partnet_set(generate_faucet_set(split, root=cache), "info_faucet_train.json")
-    from mani_skill import ASSET_DIR, PACKAGE_ASSET_DIR
-
-    table = json.loads(
-        (PACKAGE_ASSET_DIR / "partnet_mobility/meta/info_faucet_train.json").read_text()
-    )
+    table = maniskill_partnet_table("info_faucet_train.json")
     ids = [m for m in table if (m in PARTNET_TRAIN_IDS) == (split == "train")]
-    urdfs = {m: Path(ASSET_DIR) / "partnet_mobility/dataset" / m / "mobility_cvx.urdf" for m in ids}
-    missing = [m for m, p in urdfs.items() if not p.is_file()]
-    if missing:
-        raise FileNotFoundError(
-            f"faucets='partnet' needs the PartNet-Mobility faucets; {len(missing)} of {len(ids)} "
-            f"{split} models are missing under {Path(ASSET_DIR) / 'partnet_mobility/dataset'} "
-            f"(e.g. {missing[0]}). Fix: `python -m mani_skill.utils.download_asset "
-            "partnet_mobility_faucet` (needs network), or faucets=generated to work offline."
-        )
+    urdfs = downloaded_urdfs(ids, "faucets", split, "partnet_mobility_faucet")
     return {m: table[m] for m in ids}, urdfs
 
 
