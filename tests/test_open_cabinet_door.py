@@ -42,7 +42,7 @@ def test_generated_cabinets_are_deterministic_and_disjoint(tmp_path):
     assert {h["style"] for h in handles} == {"bar", "knob_lever"}
 
 
-def _env(split: str, model_ids=None, reward_mode: str = "sparse", horizon: int = 100):
+def _env(split: str, model_ids=None, reward_mode: str = "sparse", horizon: int = 100, **kw):
     return gym.make(
         oc.ENV_ID,
         num_envs=1,
@@ -54,6 +54,7 @@ def _env(split: str, model_ids=None, reward_mode: str = "sparse", horizon: int =
         model_ids=model_ids,
         reward_mode=reward_mode,
         max_episode_steps=horizon,
+        **kw,
     )
 
 
@@ -246,17 +247,7 @@ def test_partnet_cabinets_find_handles_by_their_meshes(tmp_path, monkeypatch):
     _partnet_like(tmp_path)
     monkeypatch.setattr(mani_skill, "ASSET_DIR", tmp_path)
     with pytest.warns(UserWarning, match="render_backend"):
-        env = gym.make(
-            oc.ENV_ID,
-            num_envs=1,
-            obs_mode="state",
-            control_mode="pd_joint_vel",
-            render_backend="none",
-            sim_backend="physx_cpu",
-            cabinets="partnet",
-            split="train",
-            max_episode_steps=200,
-        )
+        env = _env("train", horizon=200, cabinets="partnet")  # asks render_backend="none"
     base = env.unwrapped
     obs, _ = env.reset(seed=1, options=dict(reconfigure=True))
     scale = json.loads(
