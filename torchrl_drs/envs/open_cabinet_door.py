@@ -254,6 +254,10 @@ def _register() -> None:
             world = (rot.abs() @ self._handle_extents[..., None]).squeeze(-1)
             self.handle_vertical = (world[:, 2] >= world[:, :2].amax(-1)).float()[:, None]
             self.door_rot_closed = rot
+            # the hinge's axis in the world: the cabinet only ever moves up and down
+            self.door_axis = self.handle_link.joint.get_global_pose().to_transformation_matrix()[
+                :, :3, 0
+            ]
 
         def evaluate(self) -> dict[str, torch.Tensor]:
             info = super().evaluate()
@@ -273,7 +277,7 @@ def _register() -> None:
             obs.update(
                 left_finger_pos=fingers[0],
                 right_finger_pos=fingers[1],
-                target_joint_axis=door.joint.get_global_pose().to_transformation_matrix()[:, :3, 0],
+                target_joint_axis=self.door_axis,
                 target_link_pose=door.pose.raw_pose,
                 remaining_open=((target - q) / (target - qmin)).unsqueeze(-1),
                 target_link_vel=torch.cat([door.linear_velocity, door.angular_velocity], -1),
@@ -450,7 +454,7 @@ def scripted_action(base: Any, phase: np.ndarray) -> tuple[torch.Tensor, np.ndar
     handle = base.handle_link_positions()[0].numpy().astype(np.float64)
     door = base.handle_link
     hinge = door.joint.get_global_pose()
-    axis = hinge.to_transformation_matrix()[0, :3, 0].numpy().astype(np.float64)
+    axis = base.door_axis[0].numpy().astype(np.float64)
     # the door's turn since it was closed (link frames differ between cabinet sets)
     turned = _rotation(door.pose.raw_pose[0, 3:].numpy()) @ base.door_rot_closed[0].numpy().T
     # gripper x = approach (into the cabinet, +x: ManiSkill faces its front to -x),
