@@ -84,7 +84,7 @@ def main() -> None:
     parser.add_argument("--only", default="", help="comma-separated variant names")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    from torchrl_drs.envs.point_pick_place import make_demos
+    from torchrl_drs.envs.toy.point_pick_place import make_demos
 
     names = [n for n in VARIANTS if not args.only or n in args.only.split(",")]
     tmp = Path(tempfile.mkdtemp(prefix="levers-"))

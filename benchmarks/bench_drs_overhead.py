@@ -163,8 +163,8 @@ def write_demos(path: Path, obs_dim: int, n_indicators: int, n: int, seed: int) 
 # ------------------------------------------------------------------ part 1
 #: Methods timed inside train() for the per-round breakdown: (module, class, method, part).
 PROBED = (
-    ("torchrl_drs.envs.maniskill", "ManiSkillEnv", "_step", "env step+reset"),
-    ("torchrl_drs.envs.maniskill", "ManiSkillEnv", "_reset", "env step+reset"),
+    ("torchrl_drs.envs.maniskill.env", "ManiSkillEnv", "_step", "env step+reset"),
+    ("torchrl_drs.envs.maniskill.env", "ManiSkillEnv", "_reset", "env step+reset"),
     ("torchrl_drs.agents.sac", "SACAgent", "update", "SAC update (no sampling)"),
     ("torchrl_drs.reward", "StageRewardTransform", "forward", "sample-time reward"),
     ("torchrl_drs.buffers", "StageBuffers", "sample", "StageBuffers.sample"),

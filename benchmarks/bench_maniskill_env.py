@@ -36,7 +36,7 @@ import time
 
 import torch
 
-from torchrl_drs.envs.vulkan import ensure_vulkan_icd
+from torchrl_drs.envs.maniskill.vulkan import ensure_vulkan_icd
 
 ensure_vulkan_icd()  # before gymnasium.make imports sapien
 

@@ -29,30 +29,33 @@ from _timing import OtherLoad
 from torchrl.envs import TransformedEnv
 
 from torchrl_drs import StageIndicatorTransform
-from torchrl_drs.envs import ManiSkillEnv
+from torchrl_drs.envs import ManiSkillEnv, get_family
 
+# name -> (task family, env kwargs); everything else (env id, control mode, horizon,
+# stage indicators) comes from the family
 VARIANTS = {
-    "pick_cube": ("PickCube-v1", {}),
-    "train-rf4": ("PickSingleObject-v1", {"split": "train", "reconfiguration_freq": 4}),
-    "test-rf4": ("PickSingleObject-v1", {"split": "test", "reconfiguration_freq": 4}),
-    "train-rf1": ("PickSingleObject-v1", {"split": "train", "reconfiguration_freq": 1}),
-    "faucet-rf4": ("TurnFaucetSet-v1", {"split": "train", "reconfiguration_freq": 4}),
-    "door-rf4": ("OpenCabinetDoorSet-v1", {"split": "train", "reconfiguration_freq": 4}),
+    "pick_cube": ("pick_cube", {}),
+    "train-rf4": ("pick_place", {"split": "train", "reconfiguration_freq": 4}),
+    "test-rf4": ("pick_place", {"split": "test", "reconfiguration_freq": 4}),
+    "train-rf1": ("pick_place", {"split": "train", "reconfiguration_freq": 1}),
+    "faucet-rf4": ("turn_faucet", {"split": "train", "reconfiguration_freq": 4}),
+    "door-rf4": ("open_cabinet_door", {"split": "train", "reconfiguration_freq": 4}),
 }
-INDICATORS = {
-    "TurnFaucetSet-v1": {"moving": "handle_moving"},
-    "OpenCabinetDoorSet-v1": {"grasped": "handle_grasped", "open": "open_enough"},
-}
-CONTROL = {"TurnFaucetSet-v1": "pd_ee_delta_pose", "OpenCabinetDoorSet-v1": "pd_joint_vel"}
 
 
-def make(env_id: str, kwargs: dict, num_envs: int) -> TransformedEnv:
-    control = CONTROL.get(env_id, "pd_ee_delta_pos")
+def make(family_name: str, kwargs: dict, num_envs: int) -> TransformedEnv:
+    family = get_family(family_name)
     env = ManiSkillEnv(
-        env_id, num_envs, control_mode=control, max_episode_steps=100, seed=0, **kwargs
+        family.env_id,
+        num_envs,
+        control_mode=family.control_mode,
+        max_episode_steps=family.horizon,
+        seed=0,
+        **kwargs,
     )
-    indicators = INDICATORS.get(env_id, {"grasped": "is_grasped", "placed": "is_obj_placed"})
-    return TransformedEnv(env, StageIndicatorTransform(indicators))
+    return TransformedEnv(
+        env, StageIndicatorTransform(dict(family.indicators), success_key=family.success_key)
+    )
 
 
 def main() -> None:
@@ -62,7 +65,7 @@ def main() -> None:
     parser.add_argument("--rounds", type=int, default=4)
     args = parser.parse_args()
     torch.set_num_threads(1)
-    envs = {name: make(env_id, kw, args.num_envs) for name, (env_id, kw) in VARIANTS.items()}
+    envs = {name: make(fam, kw, args.num_envs) for name, (fam, kw) in VARIANTS.items()}
     tds = {name: env.reset() for name, env in envs.items()}
     rates: dict[str, list[float]] = {name: [] for name in envs}
     load = OtherLoad()

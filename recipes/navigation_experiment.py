@@ -49,7 +49,7 @@ def _plot_reward_map(reward_path: Path, path: Path, goal: tuple[int, int] = (8, 
     import torch
 
     from torchrl_drs import load_reward, stage_reward
-    from torchrl_drs.envs.navigation import ACTIONS, MAPS, next_cell, observation_of, wall_grid
+    from torchrl_drs.envs.toy.navigation import ACTIONS, MAPS, next_cell, observation_of, wall_grid
 
     disc, _ = load_reward(reward_path)
     walls = wall_grid(MAPS["B"])

@@ -133,7 +133,7 @@ def main(argv: list[str] | None = None) -> None:
     if need_learn:
         import torch
 
-        from torchrl_drs.envs.point_pick_place import make_demos
+        from torchrl_drs.envs.toy.point_pick_place import make_demos
 
         torch.save(make_demos(args.demos, variant="train", seed=0).to_dict(), demos_path)
     learn = {

@@ -43,13 +43,14 @@ from torchrl_drs import (
     save_reward,
     stage_reward,
 )
-from torchrl_drs.envs import ManiSkillEnv
+from torchrl_drs.envs import ManiSkillEnv, get_family
 
 # PickCube-v1 state observation layout (ManiSkill 3.0.1): qpos 9, qvel 9,
 # is_grasped 1 (index 18), tcp_pose 7, goal_pos 3, obj_pose 7, tcp_to_obj 3
 # (36:39), obj_to_goal 3 (39:42); our two stage indicators follow (42:44).
 GRASPED, TCP_TO_OBJ, OBJ_TO_GOAL = 18, slice(36, 39), slice(39, 42)
-INDICATORS = {"grasped": "is_grasped", "placed": "is_obj_placed"}
+FAMILY = get_family("pick_cube")  # PickCube-v1: grasped, placed, success
+INDICATORS = dict(FAMILY.indicators)
 
 
 class NoisyPickPolicy(torch.nn.Module):

@@ -8,7 +8,7 @@
 # backports mesa-vulkan-drivers with a private apt configuration (the system's apt
 # sources are left alone), extracts it into a private folder and writes an ICD json
 # there. Point VK_ICD_FILENAMES at it before importing sapien, or call
-# torchrl_drs.envs.vulkan.ensure_vulkan_icd(), which does so.
+# torchrl_drs.envs.maniskill.vulkan.ensure_vulkan_icd(), which does so.
 #
 # Usage: bash scripts/install_vulkan.sh [PYTHON]
 #   PYTHON (optional): an interpreter with sapien installed; used to check at the end
@@ -264,4 +264,4 @@ mv -f "$tmp" "$ICD"
 log "wrote $ICD"
 
 verify "$ICD"
-log "done: export VK_ICD_FILENAMES=$ICD (or call torchrl_drs.envs.vulkan.ensure_vulkan_icd() before importing sapien)"
+log "done: export VK_ICD_FILENAMES=$ICD (or call torchrl_drs.envs.maniskill.vulkan.ensure_vulkan_icd() before importing sapien)"

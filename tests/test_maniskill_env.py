@@ -294,7 +294,7 @@ def test_no_vulkan_and_asset_prompt_in_a_fresh_process(tmp_path):
         """
         import pytest
         from torchrl_drs.envs import ManiSkillEnv
-        from torchrl_drs.envs.maniskill import _import_maniskill, _make_one
+        from torchrl_drs.envs.maniskill.env import _import_maniskill, _make_one
 
         _import_maniskill()
         with pytest.raises(FileNotFoundError, match="download_asset PickSingleYCB-v1"):

@@ -12,7 +12,7 @@ from torchrl.envs.utils import check_env_specs
 from torchrl.modules import MLP, EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss, SoftUpdate
 
-from torchrl_drs.envs.navigation import (
+from torchrl_drs.envs.toy.navigation import (
     ACTIONS,
     GRID_SIZE,
     MAPS,

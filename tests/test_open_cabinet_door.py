@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from torchrl_drs.envs.cabinets import generate_cabinet_set
+from torchrl_drs.envs.maniskill.assets.cabinets import generate_cabinet_set
 
-oc = pytest.importorskip("torchrl_drs.envs.open_cabinet_door")  # imports ManiSkill
+oc = pytest.importorskip("torchrl_drs.envs.maniskill.tasks.open_cabinet_door")  # imports ManiSkill
 
 from test_pick_place import learn_then_reuse  # noqa: E402
 
@@ -209,7 +209,7 @@ def _local(x: float, y: float, z: float) -> tuple[float, float, float]:
 def _partnet_like(root, ids=("1000", "1065")):
     """PartNet-Mobility's layout and conventions by hand: y-up link frames under a rotated
     root joint, the handle a visual named "handle" of its door link."""
-    from torchrl_drs.envs._partnet_layout import box
+    from torchrl_drs.envs.maniskill.assets._partnet_layout import box
 
     def cbox(size, xyz):  # a box given in the cabinet frame
         return box(tuple(abs(v) for v in _local(*size)), _local(*xyz))
@@ -270,9 +270,9 @@ def test_scripted_demos_record_and_convert(tmp_path):
     from torchrl_drs.demos import load_maniskill_demos
 
     path = tmp_path / "open_cabinet_door_train.h5"
-    stats = oc.make_demos(1, path, split="test", verbose=False)
+    stats = oc.FAMILY.make_demos(1, path, split="test", verbose=False)
     assert stats["demos"] == 1 and 0 < stats["success_rate"] <= 1
-    td = load_maniskill_demos(path, oc.INDICATORS)
+    td = load_maniskill_demos(path, oc.FAMILY.indicators)
     assert td["next", "stage"][-1].item() == 3 and td["next", "success"][-1].item()
     # the two indicator columns are the monotone closure of the stages
     stage = td["next", "stage"].squeeze(-1)

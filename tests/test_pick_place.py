@@ -12,10 +12,16 @@ import pytest
 import torch
 from hydra import compose, initialize_config_module
 
-from torchrl_drs.envs.objects import MAX_HALF_WIDTH, generate_object_set, load_object_set
+from torchrl_drs.envs.maniskill.assets.objects import (
+    MAX_HALF_WIDTH,
+    generate_object_set,
+    load_object_set,
+)
 from torchrl_drs.trainer import ConfigError, validate_config
 
-pp = pytest.importorskip("torchrl_drs.envs.pick_place")  # imports ManiSkill (Vulkan set up)
+pp = pytest.importorskip(
+    "torchrl_drs.envs.maniskill.tasks.pick_place"
+)  # imports ManiSkill (Vulkan set up)
 
 from test_recipes import read_metrics, run  # noqa: E402
 
@@ -128,7 +134,7 @@ def test_scripted_rollout_fires_stages_in_order(split, seed):
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory) -> tuple[Path, dict[str, float]]:
     out = tmp_path_factory.mktemp("demos") / "pick_place_train.h5"
-    stats = pp.make_demos(3, out, verbose=False)
+    stats = pp.FAMILY.make_demos(3, out, verbose=False)
     return out, stats
 
 
@@ -140,7 +146,7 @@ def test_demos_generate_in_maniskill_format_and_convert(demos):
     meta = json.loads(path.with_suffix(".json").read_text())
     assert meta["env_info"]["env_id"] == pp.ENV_ID and len(meta["episodes"]) == 3
     assert all(ep["success"] for ep in meta["episodes"])
-    td = load_maniskill_demos(path, pp.INDICATORS)
+    td = load_maniskill_demos(path, pp.FAMILY.indicators)
     assert td["episode"].unique().tolist() == [0, 1, 2]
     with h5py.File(path) as f:
         recorded = torch.as_tensor(np.asarray(f["traj_0"]["obs"]), dtype=torch.float32)
@@ -167,8 +173,8 @@ def test_demos_without_indicators_are_replayed(demos, tmp_path):
     copy.with_suffix(".json").write_text(json.dumps(meta))
     with h5py.File(copy, "a") as f:
         del f["traj_0"]["info"]
-    replayed = load_maniskill_demos(copy, pp.INDICATORS)
-    stored = load_maniskill_demos(path, pp.INDICATORS)
+    replayed = load_maniskill_demos(copy, pp.FAMILY.indicators)
+    stored = load_maniskill_demos(path, pp.FAMILY.indicators)
     ep0 = stored[stored["episode"] == 0]
     assert torch.allclose(replayed["next", "observation"], ep0["next", "observation"], atol=1e-3)
     assert torch.equal(replayed["next", "stage"], ep0["next", "stage"])

@@ -6,14 +6,15 @@ from pathlib import Path
 
 import pytest
 import torch
+from hydra import compose, initialize_config_module
 from hydra.utils import instantiate
-from omegaconf import OmegaConf
 from tensordict import TensorDictBase
 from torchrl.envs import TransformedEnv
 from torchrl.envs.utils import check_env_specs
 
 from torchrl_drs.buffers import StageBuffers
-from torchrl_drs.envs.point_pick_place import (
+from torchrl_drs.envs.toy.point_pick_place import (
+    FAMILY,
     OBS_DIM,
     OBS_LAYOUT,
     PLACE_THRESHOLD,
@@ -26,7 +27,7 @@ from torchrl_drs.envs.point_pick_place import (
 from torchrl_drs.stages import StageIndicatorTransform
 
 REPO = Path(__file__).resolve().parents[1]
-INDICATORS = {"grasped": "is_grasped", "placed": "is_placed"}
+INDICATORS = dict(FAMILY.indicators)
 
 
 def _act(n: int, dx: float = 0.0, dy: float = 0.0, grip: float = -1.0) -> torch.Tensor:
@@ -390,7 +391,8 @@ def test_device_argument_and_scripted_action_checks() -> None:
 
 @pytest.mark.parametrize("variant", ["train", "test"])
 def test_task_configs_instantiate_like_the_trainer(variant: str) -> None:
-    cfg = OmegaConf.load(REPO / "conf" / "task" / f"point_pick_place_{variant}.yaml")
+    with initialize_config_module("torchrl_drs.conf", version_base=None):
+        cfg = compose("learn", overrides=[f"task=point_pick_place_{variant}"]).task
     assert cfg.family == "point_pick_place" and cfg.horizon == 100
     assert dict(cfg.indicators) == INDICATORS and cfg.success_key == "success"
     env = instantiate(cfg.env, num_envs=3, seed=0, reward_mode="normalized_dense", device="cpu")

@@ -41,7 +41,7 @@ def test_short_learning_run_discriminator_accuracy_rises(tmp_path):
     import torch
     from hydra import compose, initialize_config_module
 
-    from torchrl_drs.envs.point_pick_place import make_demos
+    from torchrl_drs.envs.toy.point_pick_place import make_demos
     from torchrl_drs.trainer import train
 
     demos = tmp_path / "demos.pt"

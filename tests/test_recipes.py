@@ -77,7 +77,7 @@ def test_learn_writes_artifact_config_metrics_checkpoints(learned):
 
     disc, meta = load_reward(learned / "reward.pt")
     assert meta["n_stages"] == 3 and meta["indicator_names"] == ["grasped", "placed"]
-    assert meta["task_family"] == "pick_place" and meta["steps"] == 800
+    assert meta["task_family"] == "pick_cube" and meta["steps"] == 800
 
 
 def test_reuse_loads_artifact_and_trains(learned, tmp_path):

@@ -8,9 +8,11 @@ import gymnasium as gym
 import pytest
 import torch
 
-from torchrl_drs.envs.faucets import generate_faucet_set
+from torchrl_drs.envs.maniskill.assets.faucets import generate_faucet_set
 
-tf = pytest.importorskip("torchrl_drs.envs.turn_faucet")  # imports ManiSkill (Vulkan set up)
+tf = pytest.importorskip(
+    "torchrl_drs.envs.maniskill.tasks.turn_faucet"
+)  # imports ManiSkill (Vulkan set up)
 
 from test_pick_place import learn_then_reuse  # noqa: E402
 
@@ -70,7 +72,7 @@ def _turn(env, steps: int = 60):
 
 
 def _every_faucet_reaches_its_target(split: str):
-    from torchrl_drs.envs.turn_faucet import faucet_set
+    from torchrl_drs.envs.maniskill.tasks.turn_faucet import faucet_set
 
     table, _ = faucet_set("generated", split)
     for model_id in table:
@@ -133,13 +135,13 @@ def test_scripted_demos_record_and_convert(tmp_path):
     from torchrl_drs.demos import load_maniskill_demos
 
     path = tmp_path / "turn_faucet_train.h5"
-    stats = tf.make_demos(1, path, verbose=False)
+    stats = tf.FAMILY.make_demos(1, path, verbose=False)
     assert stats["demos"] == 1 and 0 < stats["success_rate"] <= 1
-    td = load_maniskill_demos(path, tf.INDICATORS)
+    td = load_maniskill_demos(path, tf.FAMILY.indicators)
     assert td["next", "stage"][-1].item() == 2 and td["next", "success"][-1].item()
     # the one indicator column is "moving or succeeded" (the monotone closure)
     assert torch.equal(
         td["next", "observation"][:, -1], (td["next", "stage"].squeeze(-1) >= 1).float()
     )
     with pytest.raises(ValueError, match="generated faucets"):
-        tf.make_demos(1, tmp_path / "x.h5", faucets="partnet")
+        tf.FAMILY.make_demos(1, tmp_path / "x.h5", faucets="partnet")

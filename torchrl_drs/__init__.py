@@ -17,12 +17,15 @@ from torchrl_drs.checkpoint import (
 )
 from torchrl_drs.demos import UnsafePickleError, load_reference_demos
 from torchrl_drs.early_stop import HeadEarlyStop
+from torchrl_drs.envs.family import register_resolver as _register_resolver
 from torchrl_drs.modules import StageDiscriminator
 from torchrl_drs.objectives import DiscriminatorLoss
 from torchrl_drs.reward import FORMULATIONS, StageRewardTransform, stage_reward
 from torchrl_drs.stages import StageIndicatorTransform, monotone_indicators, stage_index
 
 __version__ = "0.1.0"
+
+_register_resolver()  # ${family:<field>} in the task configs
 
 __all__ = [
     "FORMULATIONS",

@@ -33,39 +33,58 @@ reuse = hydra.main(version_base=None, config_path=CONFIG_PATH, config_name="reus
 
 
 def demos(argv: list[str] | None = None) -> None:
-    """``drs-demos FAMILY``: scripted success demos of a ManiSkill family, in ManiSkill's .h5 format.
+    """``drs-demos FAMILY``: scripted success demos of a task family, for ``drs-learn demos=<file>``.
 
-    ``pick_place`` (``--objects``, ``--split``), ``turn_faucet`` (``--faucets``,
-    ``--split``) or ``open_cabinet_door`` (``--cabinets``, ``--split``); the file goes to ``--out`` (a .json beside it) and is what
-    ``drs-learn ... demos=<file>.h5`` reads.
+    ManiSkill families write ManiSkill's trajectory format (``.h5`` + ``.json``, the
+    stage indicators stored beside each trajectory); the pure-torch point family a
+    ``.pt`` TensorDict. ``--assets`` picks the family's model set (its
+    ``asset_option``: objects, faucets, cabinets), ``--split`` its training or test
+    tasks. Every family with a scripted demonstrator is listed by ``drs-demos --help``;
+    nothing here is per family (see :class:`~torchrl_drs.envs.family.TaskFamily`).
 
     Examples:
         >>> demos(["pick_place", "--num", "100", "--out", "demos/pick_place_train.h5"])  # doctest: +SKIP
     """
-    parser = argparse.ArgumentParser(prog="drs-demos", description=demos.__doc__.splitlines()[0])
-    parser.add_argument("family", choices=("pick_place", "turn_faucet", "open_cabinet_door"))
-    parser.add_argument("--num", type=int, default=100, help="successful episodes to save")
-    parser.add_argument("--out", default=None, help=".h5 path (default: demos/<family>_<split>.h5)")
-    parser.add_argument("--split", default="train", choices=("train", "test"))
-    parser.add_argument("--objects", default="generated", help="pick_place: generated|ycb|egad")
-    parser.add_argument("--faucets", default="generated", help="turn_faucet: generated|partnet")
+    from torchrl_drs.envs.family import family_names, get_family
+
+    parser = argparse.ArgumentParser(
+        prog="drs-demos",
+        description=demos.__doc__.splitlines()[0],
+        epilog="families: " + ", ".join(family_names()),
+    )
+    parser.add_argument("family", help="a task family (see the list below)")
     parser.add_argument(
-        "--cabinets", default="generated", help="open_cabinet_door: generated|partnet"
+        "--num", type=int, default=None, help="successful episodes to save (default: the paper's)"
+    )
+    parser.add_argument("--out", default=None, help="output path (default: demos/<family>_<split>)")
+    parser.add_argument("--split", default="train", help="train | test")
+    parser.add_argument(
+        "--assets", default=None, help="the family's model set (e.g. generated); default: its first"
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-attempts", type=int, default=None)
     args = parser.parse_args(argv)
-    out = args.out or f"demos/{args.family}_{args.split}.h5"
-    common = dict(split=args.split, seed=args.seed, max_attempts=args.max_attempts)
-    if args.family == "pick_place":
-        from torchrl_drs.envs.pick_place import make_demos
-
-        make_demos(args.num, out, objects=args.objects, **common)
-    elif args.family == "turn_faucet":
-        from torchrl_drs.envs.turn_faucet import make_demos
-
-        make_demos(args.num, out, faucets=args.faucets, **common)
-    else:
-        from torchrl_drs.envs.open_cabinet_door import make_demos
-
-        make_demos(args.num, out, cabinets=args.cabinets, **common)
+    try:
+        family = get_family(args.family)
+    except KeyError as err:
+        parser.error(str(err.args[0]))
+    if family.scripted_policy is None and family.demo_writer is None:
+        parser.error(f"task family {family.name!r} has no scripted demonstrator.")
+    env_kwargs = {}
+    if args.assets is not None:
+        if family.asset_option is None:
+            parser.error(f"--assets: task family {family.name!r} has no model sets.")
+        env_kwargs[family.asset_option] = args.assets
+    suffix = ".pt" if family.demo_writer is not None else ".h5"
+    out = args.out or f"demos/{family.name}_{args.split}{suffix}"
+    try:
+        family.make_demos(
+            args.num,
+            out,
+            split=args.split,
+            seed=args.seed,
+            max_attempts=args.max_attempts,
+            **env_kwargs,
+        )
+    except ValueError as err:
+        parser.error(str(err))

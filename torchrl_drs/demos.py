@@ -174,7 +174,7 @@ def load_maniskill_demos(
     import gymnasium as gym
     import h5py
 
-    from torchrl_drs.envs.maniskill import _import_maniskill
+    from torchrl_drs.envs.maniskill.env import _import_maniskill
     from torchrl_drs.stages import StageIndicatorTransform
 
     path = Path(path)
@@ -325,7 +325,7 @@ def record_scripted_demos(
         ``{"demos", "attempts", "success_rate", "seconds", "steps_per_demo"}``.
 
     Examples:
-        >>> from torchrl_drs.envs.pick_place import ENV_ID, scripted_action
+        >>> from torchrl_drs.envs.maniskill.tasks.pick_place import ENV_ID, scripted_action
         >>> record_scripted_demos(ENV_ID, scripted_action, 2, "/tmp/d.h5",
         ...     control_mode="pd_ee_delta_pos", info_keys=("success",))  # doctest: +SKIP
     """
@@ -334,7 +334,7 @@ def record_scripted_demos(
     import gymnasium as gym
     from mani_skill.utils.wrappers.record import RecordEpisode
 
-    from torchrl_drs.envs.maniskill import _import_maniskill
+    from torchrl_drs.envs.maniskill.env import _import_maniskill
 
     _import_maniskill()
     out = Path(out)

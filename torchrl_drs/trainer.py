@@ -44,6 +44,7 @@ from torchrl_drs.agents import make_agent
 from torchrl_drs.buffers import StageBuffers
 from torchrl_drs.checkpoint import check_compatible, load_reward, save_reward
 from torchrl_drs.early_stop import HeadEarlyStop
+from torchrl_drs.envs.family import get_family
 from torchrl_drs.modules import StageDiscriminator
 from torchrl_drs.objectives import DiscriminatorLoss
 from torchrl_drs.reward import FORMULATIONS, StageRewardTransform
@@ -146,16 +147,7 @@ def validate_config(cfg: DictConfig) -> None:
             "an existing demo file (.pkl of the reference format, ManiSkill .h5 "
             "trajectory, or .pt TensorDict)",
         )
-    if (
-        cfg.task.env.get("objects") is not None
-        and cfg.task.env.get("env_id") != "PickSingleObject-v1"
-    ):
-        raise _bad(
-            "objects",
-            cfg.task.env.objects,
-            "no object set: this task has a fixed scene",
-            f"objects= applies to the pick_place_* tasks only; drop it for task={cfg.task.name}.",
-        )
+    _check_family(cfg)
     for key in ("every", "episodes"):
         v = cfg.eval.get(key)
         if not isinstance(v, int) or v < 0:
@@ -171,6 +163,48 @@ def validate_config(cfg: DictConfig) -> None:
             "a torchrl_drs class (e.g. torchrl_drs.envs.ManiSkillEnv)",
             "Only the project's own classes are instantiated from configs.",
         )
+
+
+def _check_family(cfg: DictConfig) -> None:
+    """The task config agrees with its declared family (stages, success key, model set)."""
+    name = cfg.task.get("family")
+    if name is None:
+        return  # a task of the user's own, described by the config alone
+    try:
+        family = get_family(name)
+    except KeyError as err:
+        raise _bad("task.family", name, "a registered task family", str(err.args[0])) from None
+    for key, want in (
+        ("indicators", dict(family.indicators)),
+        ("success_key", family.success_key),
+    ):
+        got = cfg.task.get(key)
+        got = dict(got) if isinstance(got, Mapping) else got
+        if got is not None and got != want:
+            raise _bad(
+                f"task.{key}",
+                got,
+                f"{want!r} (task family {name!r})",
+                "The stage design belongs to the family: change it in the family's module, "
+                f"or drop task.{key} to use the family's.",
+            )
+    option = family.asset_option
+    objects = cfg.task.env.get("objects")
+    if objects is not None and option != "objects":
+        raise _bad(
+            "objects",
+            objects,
+            "no object set: this task has a fixed scene",
+            f"objects= applies to task families with an object set; drop it for task={cfg.task.name}.",
+        )
+    if option is not None and cfg.task.env.get(option) is not None:
+        value = cfg.task.env.get(option)
+        if value not in family.asset_choices:
+            raise _bad(
+                f"task.env.{option}",
+                value,
+                f"one of {list(family.asset_choices)} (task family {name!r})",
+            )
 
 
 # ----------------------------------------------------------------------------- env

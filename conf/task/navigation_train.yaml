@@ -1,12 +1,11 @@
-# Navigation (paper appendix G.1), map A: a one-stage task (success = reach the goal).
-# 17x17 grid, bottom and top rooms joined by two gates; obs = agent xy, goal xy,
-# 3x3 wall patch (13 values); 5 actions; time limit 100 steps.
+# Navigation (paper appendix G.1), map A (declared in torchrl_drs/envs/toy/navigation.py):
+# a one-stage task (success = reach the goal). 17x17 grid, bottom and top rooms joined by
+# two gates; obs = agent xy, goal xy, 3x3 wall patch (13 values); 5 actions; time limit
+# 100 steps.
+defaults:
+  - base/toy@_here_
+  - _self_
 name: navigation_train
 family: navigation
 env:
-  _target_: torchrl_drs.envs.navigation.NavigationEnv
   map: A
-  max_steps: 100
-horizon: ${.env.max_steps}
-indicators: {}     # one stage: success only
-success_key: success

@@ -1,8 +1,8 @@
-"""What our ManiSkill task subclasses share (imported after ManiSkill, from their ``_register``).
+"""What our ManiSkill task subclasses share (imported after ManiSkill by their modules).
 
-:class:`~torchrl_drs.envs.pick_place.PickSingleObjectEnv`,
-:class:`~torchrl_drs.envs.turn_faucet.TurnFaucetSetEnv` and
-:class:`~torchrl_drs.envs.open_cabinet_door.OpenCabinetDoorSetEnv` replace their
+:class:`~torchrl_drs.envs.maniskill.tasks.pick_place.PickSingleObjectEnv`,
+:class:`~torchrl_drs.envs.maniskill.tasks.turn_faucet.TurnFaucetSetEnv` and
+:class:`~torchrl_drs.envs.maniskill.tasks.open_cabinet_door.OpenCabinetDoorSetEnv` replace their
 ManiSkill parent's ``__init__`` (which reads ManiSkill's own model table) and then
 initialise as it does; the last two also load PartNet-Mobility-layout URDFs from a
 chosen folder instead of ManiSkill's.
@@ -39,16 +39,6 @@ def init_base_env(
         num_envs=num_envs,
         **kwargs,
     )
-
-
-def register_task(env_id: str, cls: type, name: str, max_episode_steps: int = 100) -> type:
-    """Names ``cls`` and registers it with ManiSkill once (re-imports keep the first)."""
-    from mani_skill.utils.registration import REGISTERED_ENVS, register_env
-
-    cls.__name__ = cls.__qualname__ = name
-    if env_id not in REGISTERED_ENVS:
-        register_env(env_id, max_episode_steps=max_episode_steps)(cls)
-    return cls
 
 
 def select_models(table: dict[str, Any], model_ids: list[str] | None, what: str) -> dict[str, Any]:

@@ -13,7 +13,7 @@ device, and a failed attempt is final for the process: SAPIEN does not retry.
 
 Typical use, at the top of an entry point::
 
-    from torchrl_drs.envs.vulkan import check_vulkan, ensure_vulkan_icd
+    from torchrl_drs.envs.maniskill.vulkan import check_vulkan, ensure_vulkan_icd
 
     ensure_vulkan_icd()  # before `import sapien` / `import mani_skill.envs`
     check_vulkan()  # optional: a clear error now rather than deep inside gym.make
@@ -21,7 +21,7 @@ Typical use, at the top of an entry point::
 Examples:
     >>> import os
     >>> from unittest import mock
-    >>> from torchrl_drs.envs.vulkan import ensure_vulkan_icd
+    >>> from torchrl_drs.envs.maniskill.vulkan import ensure_vulkan_icd
     >>> with mock.patch.dict(os.environ):  # (restores the environment afterwards)
     ...     icd = ensure_vulkan_icd()
     ...     icd is None or os.environ.get("VK_ICD_FILENAMES", os.environ.get("VK_DRIVER_FILES")) == icd
@@ -138,14 +138,14 @@ def _fix_hint() -> str:
         else:
             lines.append(
                 f"Fix: the lavapipe ICD is installed ({icd}) but VK_ICD_FILENAMES is not "
-                "set: call torchrl_drs.envs.vulkan.ensure_vulkan_icd() before importing "
+                "set: call torchrl_drs.envs.maniskill.vulkan.ensure_vulkan_icd() before importing "
                 f"sapien / mani_skill, or export VK_ICD_FILENAMES={icd}."
             )
         return "\n".join(lines)
     lines.append(
         "Fix: with a GPU, install its Vulkan driver (NVIDIA: the driver's Vulkan ICD, "
         f"nvidia_icd.json); without one (Debian 12), run `{_INSTALL_COMMAND}`, then call "
-        "torchrl_drs.envs.vulkan.ensure_vulkan_icd() before importing sapien / mani_skill "
+        "torchrl_drs.envs.maniskill.vulkan.ensure_vulkan_icd() before importing sapien / mani_skill "
         f"(it sets VK_ICD_FILENAMES={icd})."
     )
     return "\n".join(lines)

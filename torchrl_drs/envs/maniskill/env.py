@@ -39,7 +39,7 @@ from tensordict.utils import NestedKey
 from torchrl.data.tensor_specs import Bounded, Categorical, Composite, TensorSpec, Unbounded
 from torchrl.envs import EnvBase
 
-from torchrl_drs.envs.video import VIDEO_FORMATS, EpisodeVideoWriter
+from torchrl_drs.envs.maniskill.video import VIDEO_FORMATS, EpisodeVideoWriter
 
 __all__ = ["MissingAssetError", "ManiSkillEnv", "REWARD_MODES", "SIM_BACKENDS"]
 
@@ -74,15 +74,24 @@ def _download_command(env_id: str) -> str:
 
 
 def _import_maniskill() -> None:
-    """Imports ManiSkill (registering its envs) after pointing Vulkan at a usable driver."""
-    from torchrl_drs.envs.vulkan import ensure_vulkan_icd
+    """Imports ManiSkill (registering its envs) and our task modules, after setting up Vulkan.
+
+    Every public module of :mod:`torchrl_drs.envs.maniskill.tasks` is imported, so the
+    envs they register (``PickSingleObject-v1``, ...) are known to ``gym.make``; adding
+    a family module there needs no change here.
+    """
+    import importlib
+    import pkgutil
+
+    from torchrl_drs.envs.maniskill import tasks
+    from torchrl_drs.envs.maniskill.vulkan import ensure_vulkan_icd
 
     ensure_vulkan_icd()  # before SAPIEN creates its render device
     import mani_skill.envs  # noqa: F401  (registers the envs)
 
-    import torchrl_drs.envs.open_cabinet_door  # noqa: F401  (ours: OpenCabinetDoorSet-v1)
-    import torchrl_drs.envs.pick_place  # noqa: F401  (registers ours: PickSingleObject-v1)
-    import torchrl_drs.envs.turn_faucet  # noqa: F401  (registers ours: TurnFaucetSet-v1)
+    for info in pkgutil.iter_modules(tasks.__path__):
+        if not info.name.startswith("_"):
+            importlib.import_module(f"{tasks.__name__}.{info.name}")
 
 
 def _resolve_sim_backend(sim_backend: str, num_envs: int) -> tuple[str, bool]:
@@ -178,7 +187,7 @@ def _is_vulkan_error(err: BaseException) -> bool:
 
 
 def _vulkan_error(err: BaseException) -> RuntimeError:
-    from torchrl_drs.envs.vulkan import check_vulkan
+    from torchrl_drs.envs.maniskill.vulkan import check_vulkan
 
     try:
         check_vulkan()
@@ -186,7 +195,7 @@ def _vulkan_error(err: BaseException) -> RuntimeError:
         return RuntimeError(f"No usable Vulkan device for ManiSkill3/SAPIEN: {checked}")
     return RuntimeError(
         f"SAPIEN could not create its Vulkan device ({err}), although a fresh process can. "
-        "Fix: call torchrl_drs.envs.vulkan.ensure_vulkan_icd() before anything imports "
+        "Fix: call torchrl_drs.envs.maniskill.vulkan.ensure_vulkan_icd() before anything imports "
         "sapien / mani_skill, or export VK_ICD_FILENAMES (on a GPU-less machine run "
         "`bash scripts/install_vulkan.sh`)."
     )

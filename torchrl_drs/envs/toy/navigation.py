@@ -37,9 +37,11 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 
-from torchrl_drs.envs._torch_env import BatchedTorchEnv
+from torchrl_drs.envs.family import TaskFamily, register_family
+from torchrl_drs.envs.toy._torch_env import BatchedTorchEnv
 
 __all__ = [
+    "FAMILY",
     "ACTIONS",
     "GRID_SIZE",
     "MAPS",
@@ -230,7 +232,7 @@ class NavigationEnv(BatchedTorchEnv):
     success step, ``0.0`` otherwise (learned rewards replace it downstream).
 
     Grid, action and observation conventions are given in the module docstring
-    (:mod:`torchrl_drs.envs.navigation`).
+    (:mod:`torchrl_drs.envs.toy.navigation`).
 
     Keys and specs (``B = (num_envs,)``):
 
@@ -488,3 +490,19 @@ class NavigationEnv(BatchedTorchEnv):
             "done": terminated | truncated,
         }
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
+
+
+#: The family, declared once (see :class:`~torchrl_drs.envs.family.TaskFamily`): one
+#: stage (success only); learn on map A, reuse on map B.
+FAMILY = register_family(
+    TaskFamily(
+        name="navigation",
+        indicators={},
+        success_key="success",
+        horizon=100,
+        env_target="torchrl_drs.envs.toy.navigation.NavigationEnv",
+        split_option="map",
+        splits={"train": "A", "test": "B"},
+        description="17x17 two-room grid, gates moved between maps A and B (pure torch, DQN)",
+    )
+)

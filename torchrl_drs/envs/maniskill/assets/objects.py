@@ -5,7 +5,7 @@ bounding box, ``scales`` and ``density``) and loads ``<root>/models/<id>/collisi
 (convex parts) and ``textured.obj`` (visual). :func:`generate_object_set` writes
 procedurally generated objects in exactly that layout, so that ManiSkill's own loading
 code serves generated and downloaded objects alike (see
-:class:`torchrl_drs.envs.pick_place.PickSingleObjectEnv`).
+:class:`torchrl_drs.envs.maniskill.tasks.pick_place.PickSingleObjectEnv`).
 
 Two generated sets, built offline, deterministically (fixed seed) and cached:
 

@@ -30,7 +30,7 @@ each finger to the handle.
 :class:`OpenCabinetDoorSetEnv` (``OpenCabinetDoorSet-v1``) is ManiSkill's
 ``OpenCabinetDoorEnv`` (robot placement, closing every door at reset, success, dense
 reward, unchanged) with the cabinet set made a choice: ``cabinets="generated"``
-(offline, :mod:`torchrl_drs.envs.cabinets`: 4 training / 6 test doors) or
+(offline, :mod:`torchrl_drs.envs.maniskill.assets.cabinets`: 4 training / 6 test doors) or
 ``"partnet"`` (downloaded PartNet-Mobility cabinets: the reference implementation's
 1000, 1065 for training and 1034, 1052, 1078 for test). ``reward=dense`` is
 ManiSkill's own cabinet reward (reach + open progress; success 5, normalised by 5),
@@ -46,17 +46,36 @@ from typing import Any
 import numpy as np
 import torch
 
-from torchrl_drs.envs._partnet_layout import (
+from torchrl_drs.envs.family import TaskFamily, register_family
+from torchrl_drs.envs.maniskill.vulkan import ensure_vulkan_icd
+
+ensure_vulkan_icd()  # before SAPIEN / ManiSkill are imported (they create the Vulkan device)
+
+import sapien
+from mani_skill.envs.tasks.mobile_manipulation.open_cabinet_drawer import (
+    CABINET_COLLISION_BIT,
+    OpenCabinetDoorEnv,
+)
+from mani_skill.utils import common
+from mani_skill.utils.building import actors
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs import Articulation, Link
+
+from torchrl_drs.envs.maniskill.assets._partnet_layout import (
     downloaded_urdfs,
     load_partnet_set,
     maniskill_partnet_table,
 )
-from torchrl_drs.envs.cabinets import generate_cabinet_set, handle_centre
+from torchrl_drs.envs.maniskill.assets.cabinets import generate_cabinet_set, handle_centre
+from torchrl_drs.envs.maniskill.tasks._common import (
+    init_base_env,
+    partnet_builder,
+    select_models,
+)
 
 __all__ = [
     "CABINET_CHOICES",
     "ENV_ID",
-    "INDICATORS",
     "OPEN_FRACTION",
     "PARTNET_TEST_IDS",
     "PARTNET_TRAIN_IDS",
@@ -67,8 +86,6 @@ __all__ = [
 
 ENV_ID = "OpenCabinetDoorSet-v1"
 OPEN_FRACTION = 0.9
-#: stage name -> info key, in stage order (the family's designed indicators)
-INDICATORS: dict[str, str] = {"grasped": "handle_grasped", "open": "open_enough"}
 #: the reference implementation's PartNet-Mobility cabinets (multi-door only)
 PARTNET_TRAIN_IDS = ("1000", "1065")
 PARTNET_TEST_IDS = ("1034", "1052", "1078")
@@ -101,198 +118,172 @@ def cabinet_set(
     return {m: table[m] for m in ids}, urdfs
 
 
-def _register() -> None:
-    global OpenCabinetDoorSetEnv
-    from torchrl_drs.envs.vulkan import ensure_vulkan_icd
+@register_env(ENV_ID, max_episode_steps=100)
+class OpenCabinetDoorSetEnv(OpenCabinetDoorEnv):
+    """ManiSkill's OpenCabinetDoor on a chosen cabinet set (see the module docs).
 
-    ensure_vulkan_icd()
-    import sapien
-    from mani_skill.envs.tasks.mobile_manipulation.open_cabinet_drawer import (
-        CABINET_COLLISION_BIT,
-        OpenCabinetDoorEnv,
-    )
-    from mani_skill.utils import common
-    from mani_skill.utils.building import actors
-    from mani_skill.utils.structs import Articulation, Link
+    Args (beyond ManiSkill's): ``cabinets`` (generated | partnet), ``split``
+    (train | test), ``model_ids`` (a subset; None: all), ``cabinet_cache`` (where
+    generated sets go).
+    """
 
-    from torchrl_drs.envs._maniskill_tasks import (
-        init_base_env,
-        partnet_builder,
-        register_task,
-        select_models,
-    )
+    min_open_frac = OPEN_FRACTION
 
-    class _OpenCabinetDoorSetEnv(OpenCabinetDoorEnv):
-        """ManiSkill's OpenCabinetDoor on a chosen cabinet set (see the module docs).
-
-        Args (beyond ManiSkill's): ``cabinets`` (generated | partnet), ``split``
-        (train | test), ``model_ids`` (a subset; None: all), ``cabinet_cache`` (where
-        generated sets go).
-        """
-
-        min_open_frac = OPEN_FRACTION
-
-        def __init__(
+    def __init__(
+        self,
+        *args: Any,
+        cabinets: str = "generated",
+        split: str = "train",
+        model_ids: list[str] | None = None,
+        cabinet_cache: str | None = None,
+        robot_uids: str = "fetch",
+        robot_init_qpos_noise: float = 0.02,
+        reconfiguration_freq: int | None = None,
+        num_envs: int = 1,
+        **kwargs: Any,
+    ) -> None:
+        table, self.urdf_paths = cabinet_set(cabinets, split, cache=cabinet_cache)
+        table = select_models(table, model_ids, f"{cabinets!r} {split} cabinet set")
+        if cabinets == "partnet" and kwargs.get("render_backend") == "none":
+            # PartNet-Mobility handles are meshes of the door link, found (ManiSkill's
+            # way) by their render shapes' names: they need a render system.
+            kwargs["render_backend"] = "gpu" if torch.cuda.is_available() else "cpu"
+            warnings.warn(
+                "cabinets='partnet': render_backend='none' has no render meshes to find "
+                f"the handles in; using render_backend={kwargs['render_backend']!r}.",
+                stacklevel=2,
+            )
+        # OpenCabinetDrawerEnv.__init__ reads ManiSkill's own table; its other lines follow.
+        self.model_table = table
+        self.robot_init_qpos_noise = robot_init_qpos_noise
+        self.all_model_ids = np.array(list(table))
+        init_base_env(
             self,
-            *args: Any,
-            cabinets: str = "generated",
-            split: str = "train",
-            model_ids: list[str] | None = None,
-            cabinet_cache: str | None = None,
-            robot_uids: str = "fetch",
-            robot_init_qpos_noise: float = 0.02,
-            reconfiguration_freq: int | None = None,
-            num_envs: int = 1,
-            **kwargs: Any,
-        ) -> None:
-            table, self.urdf_paths = cabinet_set(cabinets, split, cache=cabinet_cache)
-            table = select_models(table, model_ids, f"{cabinets!r} {split} cabinet set")
-            if cabinets == "partnet" and kwargs.get("render_backend") == "none":
-                # PartNet-Mobility handles are meshes of the door link, found (ManiSkill's
-                # way) by their render shapes' names: they need a render system.
-                kwargs["render_backend"] = "gpu" if torch.cuda.is_available() else "cpu"
-                warnings.warn(
-                    "cabinets='partnet': render_backend='none' has no render meshes to find "
-                    f"the handles in; using render_backend={kwargs['render_backend']!r}.",
-                    stacklevel=2,
-                )
-            # OpenCabinetDrawerEnv.__init__ reads ManiSkill's own table; its other lines follow.
-            self.model_table = table
-            self.robot_init_qpos_noise = robot_init_qpos_noise
-            self.all_model_ids = np.array(list(table))
-            init_base_env(
-                self,
-                args,
-                kwargs,
-                robot_uids=robot_uids,
-                reconfiguration_freq=reconfiguration_freq,
-                num_envs=num_envs,
-            )
+            args,
+            kwargs,
+            robot_uids=robot_uids,
+            reconfiguration_freq=reconfiguration_freq,
+            num_envs=num_envs,
+        )
 
-        def _builder(self, model_id: str) -> Any:
-            info = self.model_table[model_id]
-            return partnet_builder(
-                self.scene, self.urdf_paths[model_id], info["scale"], info.get("density")
-            )
+    def _builder(self, model_id: str) -> Any:
+        info = self.model_table[model_id]
+        return partnet_builder(
+            self.scene, self.urdf_paths[model_id], info["scale"], info.get("density")
+        )
 
-        def _load_cabinets(self, joint_types: list[str]) -> None:
-            # OpenCabinetDrawerEnv._load_cabinets with the builder above; it also keeps,
-            # per scene, the link to grasp (generated: the handle link; PartNet-Mobility,
-            # whose handles are meshes of the door link: the door link), the handle's
-            # centre and extents in the door's frame, and gives every generated door its
-            # own joint friction and damping.
-            model_ids = self._batched_episode_rng.choice(self.all_model_ids)
-            link_ids = self._batched_episode_rng.randint(0, 2**31)
-            self._cabinets, doors, grips, centres, extents = [], [], [], [], []
-            self.model_ids_loaded = [str(m) for m in model_ids]
-            for i, model_id in enumerate(self.model_ids_loaded):
-                builder = self._builder(model_id)
-                builder.set_scene_idxs(scene_idxs=[i])
-                builder.initial_pose = sapien.Pose(p=[0, 0, 0], q=[1, 0, 0, 0])
-                cabinet = builder.build(name=f"{model_id}-{i}")
-                self.remove_from_state_dict_registry(cabinet)
-                for link in cabinet.links:
-                    link.set_collision_group_bit(group=2, bit_idx=CABINET_COLLISION_BIT, bit=1)
-                self._cabinets.append(cabinet)
-                targets = [
-                    link
-                    for link, joint in zip(cabinet.links, cabinet.joints, strict=True)
-                    if joint.type[0] in joint_types
-                ]
-                door = targets[link_ids[i] % len(targets)]
-                doors.append(door)
-                design = self.model_table[model_id].get("design")
-                if design is not None:
-                    for spec in design["doors"]:
-                        joint = cabinet.links_map[spec["link"]].joint
-                        joint.set_friction(spec["friction"])
-                        joint.set_drive_properties(0.0, spec["damping"])
-                    spec = next(d for d in design["doors"] if door.name.endswith(d["link"]))
-                    grips.append(cabinet.links_map[spec["handle_link"]])
-                    centres.append(handle_centre(spec))
-                    hd = spec["handle"]
-                    thick, length = 2 * hd["radius"], hd["length"]
-                    vertical = hd["orientation"] == "vertical"
-                    extents.append((thick, thick, length) if vertical else (thick, length, thick))
-                else:
-                    mesh = door.generate_mesh(
-                        filter=lambda _, shape: "handle" in shape.name, mesh_name="handle"
-                    )[0]
-                    grips.append(door)
-                    centres.append(mesh.bounding_box.center_mass)
-                    extents.append(mesh.bounding_box.extents)
-            self.cabinet = Articulation.merge(self._cabinets, name="cabinet")
-            self.add_to_state_dict_registry(self.cabinet)
-            self.handle_link = Link.merge(doors, name="handle_link")  # ManiSkill's name: the door
-            # Link.merge also merges the links' joints and fails on the handles' fixed
-            # joints; the contact query needs only the bodies.
-            self.grasp_link = Link.create(
-                [body for link in grips for body in link._objs],
-                scene=self.scene,
-                scene_idxs=torch.cat([link._scene_idxs for link in grips]),
-            )
-            self.grasp_link.name = "grasp_link"
-            self.handle_link_pos = common.to_tensor(np.array(centres), device=self.device).float()
-            self._handle_extents = common.to_tensor(np.array(extents), device=self.device).float()
-            self.handle_link_goal = actors.build_sphere(
-                self.scene,
-                radius=0.02,
-                color=[0, 1, 0, 1],
-                name="handle_link_goal",
-                body_type="kinematic",
-                add_collision=False,
-                initial_pose=sapien.Pose(p=[0, 0, 0], q=[1, 0, 0, 0]),
-            )
-
-        def _after_reconfigure(self, options: dict) -> None:
-            super()._after_reconfigure(options)  # cabinet heights, target_qpos
-            self.door_qmin = self.handle_link.joint.limits[..., 0].reshape(-1)  # once, not per step
-            # The handle's orientation in the world, from its extents in the door's frame
-            # (PartNet-Mobility's link frames are y-up; the generated ones are z-up). The
-            # doors are closed here, as built.
-            rot = self.handle_link.pose.to_transformation_matrix()[:, :3, :3]
-            world = (rot.abs() @ self._handle_extents[..., None]).squeeze(-1)
-            self.handle_vertical = (world[:, 2] >= world[:, :2].amax(-1)).float()[:, None]
-            self.door_rot_closed = rot
-            # the hinge's axis in the world: the cabinet only ever moves up and down
-            self.door_axis = self.handle_link.joint.get_global_pose().to_transformation_matrix()[
-                :, :3, 0
+    def _load_cabinets(self, joint_types: list[str]) -> None:
+        # OpenCabinetDrawerEnv._load_cabinets with the builder above; it also keeps,
+        # per scene, the link to grasp (generated: the handle link; PartNet-Mobility,
+        # whose handles are meshes of the door link: the door link), the handle's
+        # centre and extents in the door's frame, and gives every generated door its
+        # own joint friction and damping.
+        model_ids = self._batched_episode_rng.choice(self.all_model_ids)
+        link_ids = self._batched_episode_rng.randint(0, 2**31)
+        self._cabinets, doors, grips, centres, extents = [], [], [], [], []
+        self.model_ids_loaded = [str(m) for m in model_ids]
+        for i, model_id in enumerate(self.model_ids_loaded):
+            builder = self._builder(model_id)
+            builder.set_scene_idxs(scene_idxs=[i])
+            builder.initial_pose = sapien.Pose(p=[0, 0, 0], q=[1, 0, 0, 0])
+            cabinet = builder.build(name=f"{model_id}-{i}")
+            self.remove_from_state_dict_registry(cabinet)
+            for link in cabinet.links:
+                link.set_collision_group_bit(group=2, bit_idx=CABINET_COLLISION_BIT, bit=1)
+            self._cabinets.append(cabinet)
+            targets = [
+                link
+                for link, joint in zip(cabinet.links, cabinet.joints, strict=True)
+                if joint.type[0] in joint_types
             ]
+            door = targets[link_ids[i] % len(targets)]
+            doors.append(door)
+            design = self.model_table[model_id].get("design")
+            if design is not None:
+                for spec in design["doors"]:
+                    joint = cabinet.links_map[spec["link"]].joint
+                    joint.set_friction(spec["friction"])
+                    joint.set_drive_properties(0.0, spec["damping"])
+                spec = next(d for d in design["doors"] if door.name.endswith(d["link"]))
+                grips.append(cabinet.links_map[spec["handle_link"]])
+                centres.append(handle_centre(spec))
+                hd = spec["handle"]
+                thick, length = 2 * hd["radius"], hd["length"]
+                vertical = hd["orientation"] == "vertical"
+                extents.append((thick, thick, length) if vertical else (thick, length, thick))
+            else:
+                mesh = door.generate_mesh(
+                    filter=lambda _, shape: "handle" in shape.name, mesh_name="handle"
+                )[0]
+                grips.append(door)
+                centres.append(mesh.bounding_box.center_mass)
+                extents.append(mesh.bounding_box.extents)
+        self.cabinet = Articulation.merge(self._cabinets, name="cabinet")
+        self.add_to_state_dict_registry(self.cabinet)
+        self.handle_link = Link.merge(doors, name="handle_link")  # ManiSkill's name: the door
+        # Link.merge also merges the links' joints and fails on the handles' fixed
+        # joints; the contact query needs only the bodies.
+        self.grasp_link = Link.create(
+            [body for link in grips for body in link._objs],
+            scene=self.scene,
+            scene_idxs=torch.cat([link._scene_idxs for link in grips]),
+        )
+        self.grasp_link.name = "grasp_link"
+        self.handle_link_pos = common.to_tensor(np.array(centres), device=self.device).float()
+        self._handle_extents = common.to_tensor(np.array(extents), device=self.device).float()
+        self.handle_link_goal = actors.build_sphere(
+            self.scene,
+            radius=0.02,
+            color=[0, 1, 0, 1],
+            name="handle_link_goal",
+            body_type="kinematic",
+            add_collision=False,
+            initial_pose=sapien.Pose(p=[0, 0, 0], q=[1, 0, 0, 0]),
+        )
 
-        def evaluate(self) -> dict[str, torch.Tensor]:
-            info = super().evaluate()
-            info["handle_grasped"] = self.agent.is_grasping(self.grasp_link)
-            return info
+    def _after_reconfigure(self, options: dict) -> None:
+        super()._after_reconfigure(options)  # cabinet heights, target_qpos
+        self.door_qmin = self.handle_link.joint.limits[..., 0].reshape(-1)  # once, not per step
+        # The handle's orientation in the world, from its extents in the door's frame
+        # (PartNet-Mobility's link frames are y-up; the generated ones are z-up). The
+        # doors are closed here, as built.
+        rot = self.handle_link.pose.to_transformation_matrix()[:, :3, :3]
+        world = (rot.abs() @ self._handle_extents[..., None]).squeeze(-1)
+        self.handle_vertical = (world[:, 2] >= world[:, :2].amax(-1)).float()[:, None]
+        self.door_rot_closed = rot
+        # the hinge's axis in the world: the cabinet only ever moves up and down
+        self.door_axis = self.handle_link.joint.get_global_pose().to_transformation_matrix()[
+            :, :3, 0
+        ]
 
-        def _get_obs_extra(self, info: dict) -> dict[str, torch.Tensor]:
-            obs = super()._get_obs_extra(info)
-            if "state" not in self.obs_mode:
-                return obs
-            door = self.handle_link
-            qmin = self.door_qmin
-            q = door.joint.qpos.reshape(-1)
-            target = self.target_qpos.reshape(-1)
-            fingers = (self.agent.finger1_link.pose.p, self.agent.finger2_link.pose.p)
-            handle = info["handle_link_pos"]
-            obs.update(
-                left_finger_pos=fingers[0],
-                right_finger_pos=fingers[1],
-                target_joint_axis=self.door_axis,
-                target_link_pose=door.pose.raw_pose,
-                remaining_open=((target - q) / (target - qmin)).unsqueeze(-1),
-                target_link_vel=torch.cat([door.linear_velocity, door.angular_velocity], -1),
-                handle_vertical=self.handle_vertical,
-                finger_handle_dist=torch.stack(
-                    [torch.linalg.norm(f - handle, dim=-1) for f in fingers], -1
-                ),
-            )
+    def evaluate(self) -> dict[str, torch.Tensor]:
+        info = super().evaluate()
+        info["handle_grasped"] = self.agent.is_grasping(self.grasp_link)
+        return info
+
+    def _get_obs_extra(self, info: dict) -> dict[str, torch.Tensor]:
+        obs = super()._get_obs_extra(info)
+        if "state" not in self.obs_mode:
             return obs
-
-    OpenCabinetDoorSetEnv = register_task(ENV_ID, _OpenCabinetDoorSetEnv, "OpenCabinetDoorSetEnv")
-
-
-OpenCabinetDoorSetEnv: Any = None  # the ManiSkill env class, set by _register()
-_register()
+        door = self.handle_link
+        qmin = self.door_qmin
+        q = door.joint.qpos.reshape(-1)
+        target = self.target_qpos.reshape(-1)
+        fingers = (self.agent.finger1_link.pose.p, self.agent.finger2_link.pose.p)
+        handle = info["handle_link_pos"]
+        obs.update(
+            left_finger_pos=fingers[0],
+            right_finger_pos=fingers[1],
+            target_joint_axis=self.door_axis,
+            target_link_pose=door.pose.raw_pose,
+            remaining_open=((target - q) / (target - qmin)).unsqueeze(-1),
+            target_link_vel=torch.cat([door.linear_velocity, door.angular_velocity], -1),
+            handle_vertical=self.handle_vertical,
+            finger_handle_dist=torch.stack(
+                [torch.linalg.norm(f - handle, dim=-1) for f in fingers], -1
+            ),
+        )
+        return obs
 
 
 def open_by_force(base: Any, stiffness: float = 200.0, damping: float = 20.0) -> None:
@@ -538,42 +529,21 @@ def scripted_action(base: Any, phase: np.ndarray) -> tuple[torch.Tensor, np.ndar
     return torch.as_tensor(action, dtype=torch.float32).reshape(1, 13), np.asarray(p)
 
 
-def make_demos(
-    num: int,
-    out: str | Path,
-    *,
-    cabinets: str = "generated",
-    split: str = "train",
-    seed: int = 0,
-    max_attempts: int | None = None,
-    verbose: bool = True,
-    **env_kwargs: Any,
-) -> dict[str, float]:
-    """Writes ``num`` successful scripted episodes (:func:`scripted_action`) as a ManiSkill trajectory.
-
-    :func:`torchrl_drs.demos.record_scripted_demos` on ``OpenCabinetDoorSet-v1``
-    (``pd_joint_vel``, the family's own action space; state observations). The script
-    succeeds within the horizon on about a third of the training episodes, so
-    ``max_attempts`` defaults to ``4 * num + 20``.
-
-    Examples:
-        >>> import tempfile
-        >>> stats = make_demos(1, tempfile.mkdtemp() + "/d.h5", verbose=False)  # doctest: +SKIP
-    """
-    from torchrl_drs.demos import record_scripted_demos
-
-    return record_scripted_demos(
-        ENV_ID,
-        scripted_action,
-        num,
-        out,
+#: The family, declared once: configs, ``drs-demos``, the trainer's checks and the tests
+#: read it (see :class:`~torchrl_drs.envs.family.TaskFamily`).
+FAMILY = register_family(
+    TaskFamily(
+        name="open_cabinet_door",
+        indicators={"grasped": "handle_grasped", "open": "open_enough"},
+        success_key="success",
+        horizon=100,
+        env_id=ENV_ID,
         control_mode="pd_joint_vel",
-        info_keys=(*INDICATORS.values(), "success"),
-        seed=seed,
-        max_attempts=max_attempts if max_attempts is not None else 4 * num + 20,
-        verbose=verbose,
-        source_desc="torchrl_drs.envs.open_cabinet_door.scripted_action",
-        cabinets=cabinets,
-        split=split,
-        **env_kwargs,
+        asset_option="cabinets",
+        asset_choices=CABINET_CHOICES,
+        scripted_policy=scripted_action,
+        demo_count=200,
+        demo_attempts=(4, 20),
+        description="open a cabinet door to 90% of its range (generated / PartNet-Mobility cabinets); Fetch",
     )
+)

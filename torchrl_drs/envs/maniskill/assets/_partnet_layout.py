@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from torchrl_drs.envs.objects import build_folder, object_cache_dir
+from torchrl_drs.envs.maniskill.assets.objects import build_folder, object_cache_dir
 
 Vec3 = tuple[float, float, float]
 URDF_NAME = "mobility_cvx.urdf"

@@ -87,15 +87,20 @@ is a few dozen vectorised torch ops, with no Python loop over envs.
 from __future__ import annotations
 
 import math
+import os
+import time
+from pathlib import Path
 from typing import Any
 
 import torch
 from tensordict import TensorDict, TensorDictBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 
-from torchrl_drs.envs._torch_env import BatchedTorchEnv
+from torchrl_drs.envs.family import TaskFamily, register_family
+from torchrl_drs.envs.toy._torch_env import BatchedTorchEnv
 
 __all__ = [
+    "FAMILY",
     "ARENA",
     "DENSE_DISTANCE_SCALE",
     "OBS_DIM",
@@ -212,7 +217,7 @@ class PointPickPlaceEnv(BatchedTorchEnv):
 
     ``num_envs`` independent episodes are stepped at once. Dynamics, start
     distribution, observation layout and variants are described in the module
-    docstring (:mod:`torchrl_drs.envs.point_pick_place`).
+    docstring (:mod:`torchrl_drs.envs.toy.point_pick_place`).
 
     Keys and specs (``B = (num_envs,)``):
 
@@ -592,7 +597,7 @@ def make_demos(
     """Successful scripted episodes, one row per transition, in the layout the trainer uses.
 
     Rolls out ``TransformedEnv(PointPickPlaceEnv(...), StageIndicatorTransform(
-    {"grasped": "is_grasped", "placed": "is_placed"}))`` with :func:`scripted_action`
+    FAMILY.indicators))`` with :func:`scripted_action`
     and keeps the first episode of every env that ends in success, until
     ``num_episodes`` are collected. Observations therefore have ``OBS_DIM + 2`` = 12
     columns, as :meth:`~torchrl_drs.buffers.StageBuffers.add_demos` and the
@@ -630,7 +635,7 @@ def make_demos(
         PointPickPlaceEnv(
             n_envs, variant=variant, max_steps=max_steps, device=device, seed=seed, **env_kwargs
         ),
-        StageIndicatorTransform({"grasped": "is_grasped", "placed": "is_placed"}),
+        StageIndicatorTransform(dict(FAMILY.indicators), success_key=FAMILY.success_key),
     )
     step_size = env.base_env.step_size
 
@@ -660,3 +665,48 @@ def make_demos(
             f"{num_episodes} episodes in 100 rollouts of {n_envs} envs."
         )
     return torch.cat(chunks)
+
+
+def _write_demos(
+    num: int,
+    out: str | os.PathLike,
+    *,
+    seed: int = 0,
+    max_attempts: int | None = None,
+    verbose: bool = True,
+    **env_kwargs: Any,
+) -> dict[str, float]:
+    """:func:`make_demos` saved as a ``.pt`` of ``td.to_dict()`` (what ``demos=`` reads)."""
+    del max_attempts  # make_demos bounds its own rollouts
+    start = time.perf_counter()
+    demos = make_demos(num, seed=seed, **env_kwargs)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(demos.to_dict(), out)
+    stats = {
+        "demos": num,
+        "attempts": num,
+        "success_rate": 1.0,
+        "seconds": time.perf_counter() - start,
+        "steps_per_demo": demos.numel() / num,
+    }
+    if verbose:
+        print(f"[demos] {num} scripted demos ({demos.numel()} transitions) -> {out}")
+    return stats
+
+
+#: The family, declared once (see :class:`~torchrl_drs.envs.family.TaskFamily`).
+FAMILY = register_family(
+    TaskFamily(
+        name="point_pick_place",
+        indicators={"grasped": "is_grasped", "placed": "is_placed"},
+        success_key="success",
+        horizon=100,
+        env_target="torchrl_drs.envs.toy.point_pick_place.PointPickPlaceEnv",
+        split_option="variant",
+        splits={"train": "train", "test": "test"},
+        demo_writer=_write_demos,
+        demo_count=100,
+        description="2D point gripper: grasp an object and carry it to a goal (pure torch)",
+    )
+)

@@ -31,9 +31,9 @@ from typing import Any
 
 import numpy as np
 
-from torchrl_drs.envs._partnet_layout import box as _box
-from torchrl_drs.envs._partnet_layout import cylinder as _cylinder
-from torchrl_drs.envs._partnet_layout import write_partnet_set
+from torchrl_drs.envs.maniskill.assets._partnet_layout import box as _box
+from torchrl_drs.envs.maniskill.assets._partnet_layout import cylinder as _cylinder
+from torchrl_drs.envs.maniskill.assets._partnet_layout import write_partnet_set
 
 __all__ = ["CABINET_SETS", "INFO_FILE", "generate_cabinet_set"]
 

@@ -16,13 +16,13 @@ own normalised dense reward of the same env.
 
 :class:`PickSingleObjectEnv` is ManiSkill's ``PickSingleYCBEnv`` (its episode
 initialisation, success, observations and dense reward, unchanged) with the object set
-made a choice: ``objects="generated"`` (offline, :mod:`torchrl_drs.envs.objects`:
+made a choice: ``objects="generated"`` (offline, :mod:`torchrl_drs.envs.maniskill.assets.objects`:
 primitives for training, random convex shapes for test), ``"ycb"`` (ManiSkill's
 downloaded YCB models: the 74 it deems graspable, for training), or ``"egad"`` (EGAD
 meshes in ManiSkill2's ``mani_skill2_egad`` layout, when present: its train or eval
 split).
 
-Demos: :func:`make_demos` rolls out :func:`scripted_action` (a state-machine grasp and
+Demos: ``FAMILY.make_demos`` rolls out :func:`scripted_action` (a state-machine grasp and
 place in the family's own action space) and stores the successful episodes with
 ManiSkill's ``RecordEpisode`` (``.h5`` + ``.json``); the trainer's ``demos=<file>.h5``
 replays them into the training observation layout
@@ -41,23 +41,30 @@ from typing import Any
 import numpy as np
 import torch
 
-from torchrl_drs.envs.objects import generate_object_set, load_object_set
+from torchrl_drs.envs.family import TaskFamily, register_family
+from torchrl_drs.envs.maniskill.vulkan import ensure_vulkan_icd
+
+ensure_vulkan_icd()  # before SAPIEN / ManiSkill are imported (they create the Vulkan device)
+
+import sapien
+from mani_skill.envs.tasks.tabletop.pick_single_ycb import PickSingleYCBEnv
+from mani_skill.utils.building import actors
+from mani_skill.utils.registration import register_env
+from mani_skill.utils.structs.actor import Actor
+
+from torchrl_drs.envs.maniskill.assets.objects import generate_object_set, load_object_set
+from torchrl_drs.envs.maniskill.tasks._common import init_base_env
 
 __all__ = [
     "ENV_ID",
-    "INDICATORS",
-    "SUCCESS_KEY",
     "YCB_TRAIN_IDS",
     "PickSingleObjectEnv",
-    "make_demos",
+    "FAMILY",
     "object_set",
     "scripted_action",
 ]
 
 ENV_ID = "PickSingleObject-v1"
-#: stage name -> ManiSkill info key, in stage order (the family's designed indicators)
-INDICATORS: dict[str, str] = {"grasped": "is_grasped", "placed": "is_obj_placed"}
-SUCCESS_KEY = "success"
 OBJECT_CHOICES = ("generated", "ycb", "egad")
 SPLITS = ("train", "test")
 
@@ -209,110 +216,92 @@ def object_set(
     )
 
 
-def _register() -> None:
-    """Registers :class:`PickSingleObjectEnv` with ManiSkill (once, on first import)."""
-    global PickSingleObjectEnv
-    from torchrl_drs.envs.vulkan import ensure_vulkan_icd
+@register_env(ENV_ID, max_episode_steps=100)
+class PickSingleObjectEnv(PickSingleYCBEnv):
+    """ManiSkill's PickSingleYCB task on a chosen object set (see the module docs).
 
-    ensure_vulkan_icd()  # before SAPIEN is imported
-    import sapien
-    from mani_skill.envs.tasks.tabletop.pick_single_ycb import PickSingleYCBEnv
-    from mani_skill.utils.building import actors
-    from mani_skill.utils.structs.actor import Actor
+    Args (beyond ManiSkill's): ``objects`` (generated | ycb | egad), ``split``
+    (train | test), ``model_ids`` (a subset of the set; None: all), ``object_cache``
+    (where generated sets go), ``num_objects`` (size of a generated set). The robot
+    defaults to ``panda`` (ManiSkill's YCB task defaults to the wrist-camera Panda,
+    which renders a camera every step).
+    """
 
-    from torchrl_drs.envs._maniskill_tasks import init_base_env, register_task
-
-    class _PickSingleObjectEnv(PickSingleYCBEnv):
-        """ManiSkill's PickSingleYCB task on a chosen object set (see the module docs).
-
-        Args (beyond ManiSkill's): ``objects`` (generated | ycb | egad), ``split``
-        (train | test), ``model_ids`` (a subset of the set; None: all), ``object_cache``
-        (where generated sets go), ``num_objects`` (size of a generated set). The robot
-        defaults to ``panda`` (ManiSkill's YCB task defaults to the wrist-camera Panda,
-        which renders a camera every step).
-        """
-
-        def __init__(
+    def __init__(
+        self,
+        *args: Any,
+        objects: str = "generated",
+        split: str = "train",
+        model_ids: list[str] | None = None,
+        object_cache: str | None = None,
+        num_objects: int | None = None,
+        robot_uids: str = "panda",
+        robot_init_qpos_noise: float = 0.02,
+        num_envs: int = 1,
+        reconfiguration_freq: int | None = None,
+        **kwargs: Any,
+    ) -> None:
+        self.object_set = object_set(objects, split, cache=object_cache, n=num_objects).select(
+            None if model_ids is None else list(model_ids)
+        )
+        # PickSingleYCBEnv.__init__ reads the YCB table from ManiSkill's asset folder,
+        # which need not exist here; its other three lines are repeated instead.
+        self.robot_init_qpos_noise = robot_init_qpos_noise
+        self.model_id = None
+        self.all_model_ids = np.array(self.object_set.model_ids)
+        init_base_env(
             self,
-            *args: Any,
-            objects: str = "generated",
-            split: str = "train",
-            model_ids: list[str] | None = None,
-            object_cache: str | None = None,
-            num_objects: int | None = None,
-            robot_uids: str = "panda",
-            robot_init_qpos_noise: float = 0.02,
-            num_envs: int = 1,
-            reconfiguration_freq: int | None = None,
-            **kwargs: Any,
-        ) -> None:
-            self.object_set = object_set(objects, split, cache=object_cache, n=num_objects).select(
-                None if model_ids is None else list(model_ids)
-            )
-            # PickSingleYCBEnv.__init__ reads the YCB table from ManiSkill's asset folder,
-            # which need not exist here; its other three lines are repeated instead.
-            self.robot_init_qpos_noise = robot_init_qpos_noise
-            self.model_id = None
-            self.all_model_ids = np.array(self.object_set.model_ids)
-            init_base_env(
-                self,
-                args,
-                kwargs,
-                robot_uids=robot_uids,
-                reconfiguration_freq=reconfiguration_freq,
-                num_envs=num_envs,
-            )
+            args,
+            kwargs,
+            robot_uids=robot_uids,
+            reconfiguration_freq=reconfiguration_freq,
+            num_envs=num_envs,
+        )
 
-        def _builder(self, model_id: str) -> Any:
-            # ManiSkill's get_ycb_builder, reading from this object set's folder.
-            meta = self.object_set.table[model_id]
-            scale = [meta.get("scales", [1.0])[0]] * 3
-            builder = self.scene.create_actor_builder()
-            builder.add_multiple_convex_collisions_from_file(
-                filename=str(self.object_set.collision_file(model_id)),
-                scale=scale,
-                density=meta.get("density", 1000),
-            )
-            builder.add_visual_from_file(
-                filename=str(self.object_set.visual_file(model_id)), scale=scale
-            )
-            return builder
+    def _builder(self, model_id: str) -> Any:
+        # ManiSkill's get_ycb_builder, reading from this object set's folder.
+        meta = self.object_set.table[model_id]
+        scale = [meta.get("scales", [1.0])[0]] * 3
+        builder = self.scene.create_actor_builder()
+        builder.add_multiple_convex_collisions_from_file(
+            filename=str(self.object_set.collision_file(model_id)),
+            scale=scale,
+            density=meta.get("density", 1000),
+        )
+        builder.add_visual_from_file(
+            filename=str(self.object_set.visual_file(model_id)), scale=scale
+        )
+        return builder
 
-        def _load_scene(self, options: dict) -> None:
-            # PickSingleYCBEnv._load_scene with the object builder above.
-            from mani_skill.utils.scene_builder.table import TableSceneBuilder
+    def _load_scene(self, options: dict) -> None:
+        # PickSingleYCBEnv._load_scene with the object builder above.
+        from mani_skill.utils.scene_builder.table import TableSceneBuilder
 
-            self.table_scene = TableSceneBuilder(
-                env=self, robot_init_qpos_noise=self.robot_init_qpos_noise
-            )
-            self.table_scene.build()
-            model_ids = self._batched_episode_rng.choice(self.all_model_ids, replace=True)
-            self._objs: list[Actor] = []
-            for i, model_id in enumerate(model_ids):
-                builder = self._builder(str(model_id))
-                builder.initial_pose = sapien.Pose(p=[0, 0, 0])
-                builder.set_scene_idxs([i])
-                self._objs.append(builder.build(name=f"{model_id}-{i}"))
-                self.remove_from_state_dict_registry(self._objs[-1])
-            self.model_ids_loaded = [str(m) for m in model_ids]
-            self.obj = Actor.merge(self._objs, name="object")
-            self.add_to_state_dict_registry(self.obj)
-            self.goal_site = actors.build_sphere(
-                self.scene,
-                radius=self.goal_thresh,
-                color=[0, 1, 0, 1],
-                name="goal_site",
-                body_type="kinematic",
-                add_collision=False,
-                initial_pose=sapien.Pose(),
-            )
-            self._hidden_objects.append(self.goal_site)
-
-    PickSingleObjectEnv = register_task(ENV_ID, _PickSingleObjectEnv, "PickSingleObjectEnv")
-
-
-PickSingleObjectEnv: Any = None  # the ManiSkill env class, set by _register()
-_register()
+        self.table_scene = TableSceneBuilder(
+            env=self, robot_init_qpos_noise=self.robot_init_qpos_noise
+        )
+        self.table_scene.build()
+        model_ids = self._batched_episode_rng.choice(self.all_model_ids, replace=True)
+        self._objs: list[Actor] = []
+        for i, model_id in enumerate(model_ids):
+            builder = self._builder(str(model_id))
+            builder.initial_pose = sapien.Pose(p=[0, 0, 0])
+            builder.set_scene_idxs([i])
+            self._objs.append(builder.build(name=f"{model_id}-{i}"))
+            self.remove_from_state_dict_registry(self._objs[-1])
+        self.model_ids_loaded = [str(m) for m in model_ids]
+        self.obj = Actor.merge(self._objs, name="object")
+        self.add_to_state_dict_registry(self.obj)
+        self.goal_site = actors.build_sphere(
+            self.scene,
+            radius=self.goal_thresh,
+            color=[0, 1, 0, 1],
+            name="goal_site",
+            body_type="kinematic",
+            add_collision=False,
+            initial_pose=sapien.Pose(),
+        )
+        self._hidden_objects.append(self.goal_site)
 
 
 # ----------------------------------------------------------------------------- demos
@@ -365,45 +354,21 @@ def scripted_action(base: Any, phase: np.ndarray) -> tuple[torch.Tensor, np.ndar
     return action, np.asarray(p)
 
 
-def make_demos(
-    num: int,
-    out: str | Path,
-    *,
-    objects: str = "generated",
-    split: str = "train",
-    seed: int = 0,
-    max_attempts: int | None = None,
-    max_episode_steps: int = 100,
-    verbose: bool = True,
-    **env_kwargs: Any,
-) -> dict[str, float]:
-    """Writes ``num`` successful scripted episodes as a ManiSkill trajectory (``.h5`` + ``.json``).
-
-    :func:`torchrl_drs.demos.record_scripted_demos` with :func:`scripted_action` on
-    ``PickSingleObject-v1`` (``pd_ee_delta_pos``, state observations).
-
-    Returns:
-        ``{"demos", "attempts", "success_rate", "seconds", "steps_per_demo"}``.
-
-    Examples:
-        >>> import tempfile
-        >>> stats = make_demos(2, tempfile.mkdtemp() + "/d.h5", verbose=False)  # doctest: +SKIP
-    """
-    from torchrl_drs.demos import record_scripted_demos
-
-    return record_scripted_demos(
-        ENV_ID,
-        scripted_action,
-        num,
-        out,
+#: The family, declared once: configs, ``drs-demos``, the trainer's checks and the tests
+#: read it (see :class:`~torchrl_drs.envs.family.TaskFamily`).
+FAMILY = register_family(
+    TaskFamily(
+        name="pick_place",
+        indicators={"grasped": "is_grasped", "placed": "is_obj_placed"},
+        success_key="success",
+        horizon=100,
+        env_id=ENV_ID,
         control_mode="pd_ee_delta_pos",
-        info_keys=(*INDICATORS.values(), SUCCESS_KEY),
-        seed=seed,
-        max_attempts=max_attempts,
-        max_episode_steps=max_episode_steps,
-        verbose=verbose,
-        source_desc="torchrl_drs.envs.pick_place.scripted_action",
-        objects=objects,
-        split=split,
-        **env_kwargs,
+        asset_option="objects",
+        asset_choices=OBJECT_CHOICES,
+        scripted_policy=scripted_action,
+        demo_count=100,
+        demo_attempts=(3, 10),
+        description="pick one object (generated primitives / YCB) and place it at a goal; Panda",
     )
+)

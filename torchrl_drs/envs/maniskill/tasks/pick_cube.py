@@ -1,0 +1,33 @@
+"""ManiSkill3's own ``PickCube-v1`` as a 3-stage DrS family (no env class of ours).
+
+Stages: ``grasped`` (ManiSkill's ``is_grasped``), ``placed`` (``is_obj_placed``: the
+cube within ManiSkill's goal threshold) and ManiSkill's ``success`` (placed and the
+robot static). Panda, ``pd_ee_delta_pos``, horizon 100, state observations (42
+features + the 2 indicator columns). One cube shape, so there is no test split: it
+is the quick calibration task of the pick-and-place family, not a transfer benchmark.
+
+Examples:
+    >>> from torchrl_drs.envs import get_family
+    >>> get_family("pick_cube").info_keys
+    ('is_grasped', 'is_obj_placed', 'success')
+"""
+
+from __future__ import annotations
+
+from torchrl_drs.envs.family import TaskFamily, register_family
+
+__all__ = ["FAMILY"]
+
+#: The family, declared once (see :class:`~torchrl_drs.envs.family.TaskFamily`).
+FAMILY = register_family(
+    TaskFamily(
+        name="pick_cube",
+        indicators={"grasped": "is_grasped", "placed": "is_obj_placed"},
+        success_key="success",
+        horizon=100,
+        env_id="PickCube-v1",
+        control_mode="pd_ee_delta_pos",
+        splits={"train": "train"},
+        description="ManiSkill3's PickCube-v1: pick a cube, place it at a goal; Panda",
+    )
+)
