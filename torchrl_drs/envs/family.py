@@ -80,6 +80,8 @@ class TaskFamily:
         demo_writer (Callable, optional): a family's own demo writer
             ``(num, out, *, split, seed, max_attempts, verbose, **env_kwargs) -> stats``,
             for families whose demos are not ManiSkill trajectories.
+        demo_assets (tuple[str, ...], optional): the model sets the scripted
+            demonstrator works on (``None``: all of them).
         demo_count (int): how many demos the paper used. Defaults to ``100``.
         demo_attempts (tuple[int, int]): ``(a, b)``: a scripted recording gives up after
             ``a * num + b`` episodes. Defaults to ``(3, 10)``.
@@ -110,6 +112,7 @@ class TaskFamily:
     asset_choices: tuple[str, ...] = ()
     scripted_policy: Callable[..., Any] | None = None
     demo_writer: Callable[..., dict[str, float]] | None = None
+    demo_assets: tuple[str, ...] | None = None
     demo_count: int = 100
     demo_attempts: tuple[int, int] = (3, 10)
     description: str = ""
@@ -184,7 +187,13 @@ class TaskFamily:
                 f"got {split!r}."
             )
         if self.asset_option is not None and self.asset_option in env_kwargs:
-            self.check_asset(env_kwargs[self.asset_option])
+            value = env_kwargs[self.asset_option]
+            self.check_asset(value)
+            if self.demo_assets is not None and value not in self.demo_assets:
+                raise ValueError(
+                    f"{self.name} demos: the scripted policy needs {' or '.join(self.demo_assets)} "
+                    f"{self.asset_option} (it reads each design), got {self.asset_option}={value!r}."
+                )
         env_kwargs[self.split_option] = self.splits[split]
         common = dict(seed=seed, max_attempts=max_attempts, verbose=verbose)
         if self.demo_writer is not None:

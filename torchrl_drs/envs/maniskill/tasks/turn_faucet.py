@@ -319,6 +319,7 @@ FAMILY = register_family(
         asset_option="faucets",
         asset_choices=FAUCET_CHOICES,
         scripted_policy=scripted_action,
+        demo_assets=("generated",),  # the script reads each generated design's handle
         demo_count=100,
         demo_attempts=(6, 20),
         description="turn a faucet handle past its target angle (generated / PartNet-Mobility faucets); Panda",
