@@ -36,6 +36,7 @@ def test_trains_heads_to_high_accuracy_on_separable_toy():
         opt.zero_grad()
         out["loss_discriminator"].backward()
         opt.step()
+        disc.mark_trained(out["active_heads"])
     with torch.no_grad():
         out = loss_fn(buffers.sample(1024))
     assert out["accuracy_per_head"].min() > 0.95, out["accuracy_per_head"]
@@ -64,10 +65,13 @@ def test_skips_heads_without_data_and_done_heads():
     assert not disc.trained.any()  # no gradient -> nothing marked
     out = loss_fn(batch)
     out["loss_discriminator"].backward()
+    assert not disc.trained.any()  # the loss changes no state (the caller marks after stepping)
+    disc.mark_trained(out["active_heads"])
     assert disc.trained.tolist() == [True, False, False]
-    # only head 0's parameters receive a gradient
-    assert disc.weight1.grad[0].abs().sum() > 0
-    assert disc.weight1.grad[1:].abs().sum() == 0
+    # only head 0's parameters receive a gradient; the others none at all (not zeros)
+    for params in (disc.w1, disc.b1, disc.w2, disc.b2):
+        assert params[0].grad.abs().sum() > 0
+        assert params[1].grad is None and params[2].grad is None
 
 
 def test_bad_layout_and_set_keys():
@@ -104,9 +108,100 @@ def test_head_early_stop_windows():
     assert stop.end_window().tolist() == [True, True, True]
     stop.update(torch.tensor([0] * 20))  # done is permanent
     assert stop.end_window().all()
-    disc = StageDiscriminator(2, 3)
+    disc = StageDiscriminator(2, 3).mark_trained(torch.ones(3, dtype=torch.bool))
     stop.apply(disc)
     assert disc.done.all()
     restored = HeadEarlyStop(3)
     restored.load_state_dict(stop.state_dict())
     assert restored.done.all()
+
+
+def _head_batch(n_stages: int, has: list[bool], gen: torch.Generator) -> TensorDict:
+    return TensorDict(
+        success=TensorDict(
+            observation=torch.randn(n_stages, 16, 3, generator=gen) + 1, batch_size=[n_stages, 16]
+        ),
+        failure=TensorDict(
+            observation=torch.randn(n_stages, 16, 3, generator=gen) - 1, batch_size=[n_stages, 16]
+        ),
+        has_data=torch.tensor(has)[:, None].expand(n_stages, 16),
+        batch_size=[n_stages, 16],
+    )
+
+
+def _step(loss_fn, opt, batch) -> None:
+    out = loss_fn(batch)
+    opt.zero_grad(set_to_none=True)
+    out["loss_discriminator"].backward()
+    opt.step()
+    loss_fn.discriminator.mark_trained(out["active_heads"])
+
+
+@pytest.mark.parametrize("fused", [False, True])
+def test_a_done_head_is_untouched_bit_for_bit_by_a_plain_adam(fused):
+    # the README's own loop: torch.optim.Adam(disc.parameters()) over all heads
+    gen = torch.Generator().manual_seed(0)
+    disc = StageDiscriminator(3, 2, hidden=8)
+    loss_fn = DiscriminatorLoss(disc)
+    opt = torch.optim.Adam(disc.parameters(), lr=3e-4, fused=fused)
+    for _ in range(20):
+        _step(loss_fn, opt, _head_batch(2, [True, True], gen))
+    disc.done[1] = True
+    frozen = disc.head_state_dict(1)
+    for _ in range(300):  # Adam's moments of head 1 are non-zero: it would drift on them
+        _step(loss_fn, opt, _head_batch(2, [True, True], gen))
+    after = disc.head_state_dict(1)
+    assert all(torch.equal(frozen[k], after[k]) for k in frozen)
+    assert not torch.equal(disc.head_state_dict(0)["0.weight"], frozen["0.weight"])
+
+
+def test_a_late_head_gets_adam_steps_of_its_own():
+    gen = torch.Generator().manual_seed(1)
+    lr = 3e-4
+    disc = StageDiscriminator(3, 2, hidden=8)
+    loss_fn = DiscriminatorLoss(disc)
+    opt = torch.optim.Adam(disc.parameters(), lr=lr)
+    for _ in range(2000):  # head 1 has no data yet
+        _step(loss_fn, opt, _head_batch(2, [True, False], gen))
+    assert not disc.trained[1]
+    before = disc.head_state_dict(1)
+    _step(loss_fn, opt, _head_batch(2, [True, True], gen))
+    # its first step is Adam's first step (bias-corrected from 1): every coordinate moves
+    # by lr (1.35x lr and growing to ~6x under a shared step count of 2000)
+    moved = max((disc.head_state_dict(1)[k] - before[k]).abs().max().item() for k in before)
+    assert moved == pytest.approx(lr, rel=1e-3)
+    assert opt.state[disc.w1[1]]["step"].item() == 1
+    assert opt.state[disc.w1[0]]["step"].item() == 2001
+    assert disc.trained.tolist() == [True, True]
+
+
+def test_the_loss_changes_no_state_and_a_non_finite_step_marks_nothing():
+    from torchrl_drs.buffers import StageBuffers
+    from torchrl_drs.trainer import discriminator_step
+
+    disc = StageDiscriminator(2, 1)
+    buffers = StageBuffers(1)
+    buffers.add_demos(TensorDict(next=TensorDict(observation=torch.ones(4, 2)), batch_size=[4]))
+    episode = TensorDict(
+        next=TensorDict(
+            observation=torch.full((4, 2), float("nan")),
+            stage=torch.zeros(4, 1, dtype=torch.long),
+            done=torch.arange(4).eq(3).unsqueeze(-1),
+        ),
+        batch_size=[4],
+    )
+    buffers.extend(episode)
+    opt = torch.optim.Adam(disc.parameters())
+    with pytest.raises(FloatingPointError):
+        discriminator_step(DiscriminatorLoss(disc), opt, buffers, 8)
+    assert not disc.trained.any()  # no step happened
+
+
+def test_early_stop_never_freezes_a_head_that_never_trained():
+    stop = HeadEarlyStop(2, threshold=0.5, min_episodes=1)
+    stop.update(torch.tensor([2, 2]))
+    stop.end_window()
+    disc = StageDiscriminator(2, 2)
+    disc.mark_trained(torch.tensor([True, False]))
+    stop.apply(disc)
+    assert disc.done.tolist() == [True, False]

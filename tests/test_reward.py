@@ -25,11 +25,9 @@ from torchrl_drs import (
 def _constant_disc(n_stages: int, logits: list[float], obs_dim: int = 2) -> StageDiscriminator:
     """A discriminator whose head k outputs logits[k] everywhere (zero first layer)."""
     disc = StageDiscriminator(obs_dim, n_stages)
-    with torch.no_grad():
-        disc.weight1.zero_()
-        disc.bias1.zero_()
-        disc.weight2.zero_()
-        disc.bias2.copy_(torch.tensor(logits).unsqueeze(-1))
+    state = {k: torch.zeros_like(v) for k, v in disc.state_dict().items()}
+    state["bias2"] = torch.tensor(logits).unsqueeze(-1)
+    disc.load_state_dict(state)
     return disc
 
 
@@ -140,10 +138,11 @@ def test_env_path_and_buffer_path_agree_and_follow_updates():
     buffers.extend(roll)
     buffers.add_demos(roll[:, -3:])
     opt = torch.optim.Adam(disc.parameters(), lr=0.1)
-    loss = DiscriminatorLoss(disc)(buffers.sample(64))["loss_discriminator"]
+    out = DiscriminatorLoss(disc)(buffers.sample(64))
     opt.zero_grad()
-    loss.backward()
+    out["loss_discriminator"].backward()
     opt.step()
+    disc.mark_trained(out["active_heads"])
     after = rb[idx]["next", "reward"]
     assert not torch.allclose(after, env_reward.reshape(-1, 1))
     assert torch.allclose(

@@ -70,15 +70,23 @@ class HeadEarlyStop:
         return self.done.clone()
 
     def apply(self, discriminator: StageDiscriminator) -> None:
-        """Marks the done heads on the discriminator (``discriminator.done |= self.done``).
+        """Marks the done heads on the discriminator, those that have trained only.
+
+        ``discriminator.done |= self.done & discriminator.trained``: a head whose stage
+        agents pass before it ever took a step (no failure data yet) stays open, so it
+        trains once data arrives and is frozen at the next window after that; freezing
+        it untrained would leave its reward term at 0 for good.
 
         Examples:
             >>> stop = HeadEarlyStop(1, min_episodes=1)
             >>> stop.update(torch.tensor([1])); _ = stop.end_window()
             >>> disc = StageDiscriminator(2, 1); stop.apply(disc); disc.done
+            tensor([False])
+            >>> _ = disc.mark_trained(torch.tensor([True])); stop.apply(disc); disc.done
             tensor([True])
         """
-        discriminator.done |= self.done.to(discriminator.done.device)
+        done = self.done.to(discriminator.done.device)
+        discriminator.done |= done & discriminator.trained
 
     def state_dict(self) -> dict[str, Any]:
         """Window counts and the done mask."""

@@ -9,22 +9,53 @@ from torch import nn
 
 __all__ = ["StageDiscriminator"]
 
+# per-head parameter lists; their stacked names in a state dict (format 1's layout)
+_W1, _B1, _W2, _B2 = "w1", "b1", "w2", "b2"
+_STACKED = {_W1: "weight1", _B1: "bias1", _W2: "weight2", _B2: "bias2"}
+# a head as nn.Sequential(Linear, Sigmoid, Linear)
+_HEAD_LAYOUT = {"0.weight": _W1, "0.bias": _B1, "2.weight": _W2, "2.bias": _B2}
+
+
+def _stack_state_dict(module: nn.Module, state: dict, prefix: str, local_metadata: dict) -> None:
+    """``state_dict`` post hook: per-head entries ``w1.0``, ``w1.1``, ... -> stacked ``weight1``."""
+    for name, stacked in _STACKED.items():
+        keys = [f"{prefix}{name}.{k}" for k in range(module.n_stages)]
+        state[prefix + stacked] = torch.stack([state.pop(key) for key in keys])
+
+
+def _split_state_dict(module: nn.Module, state: dict, prefix: str, *args: object) -> None:
+    """``load_state_dict`` pre hook: stacked ``weight1 [K, ...]`` -> per-head entries."""
+    for name, stacked in _STACKED.items():
+        value = state.pop(prefix + stacked, None)
+        if value is None:
+            continue  # missing: load_state_dict reports the per-head keys
+        if value.ndim == 0 or value.shape[0] != module.n_stages:
+            raise ValueError(
+                f"StageDiscriminator: state entry {prefix + stacked!r} has shape "
+                f"{tuple(value.shape)}; expected {module.n_stages} heads first."
+            )
+        for k in range(module.n_stages):
+            state[f"{prefix}{name}.{k}"] = value[k]
+
 
 class StageDiscriminator(nn.Module):
     """``K`` discriminator heads ``Linear(obs_dim, hidden) -> Sigmoid -> Linear(hidden, 1)``.
 
     Head ``k`` scores how much a next state looks like "success for stage k"
     (it belongs to a trajectory that went beyond stage ``k``) rather than
-    "failure for stage k" (DRS_SPEC §3). The heads' weights are stored stacked
-    (``weight1: [K, hidden, obs_dim]`` ...), so that all heads are evaluated in
-    one batched matrix product instead of a Python loop over heads; each head is
-    initialised exactly like an independent :class:`torch.nn.Linear` pair.
+    "failure for stage k" (DRS_SPEC §3). Each head has its own parameters, so an
+    optimiser over ``disc.parameters()`` (``torch.optim.Adam`` included) keeps
+    per-head step counts and moments, and a head left out of a step (done, or no data
+    yet) gets no gradient and is not moved. The forward stacks the heads and evaluates
+    all of them in one batched matrix product; state dicts store them stacked
+    (``weight1: [K, hidden, obs_dim]`` ...). Each head is initialised exactly like an
+    independent :class:`torch.nn.Linear` pair.
 
     Two bool masks of shape ``[K]`` are registered as buffers, so they are saved
     and loaded with the weights:
 
-    - ``trained``: the head has taken at least one update; the DrS reward uses
-      ``tanh(D_k)`` only for trained heads.
+    - ``trained``: the head has taken at least one optimiser step (:meth:`mark_trained`);
+      the DrS reward uses ``tanh(D_k)`` only for trained heads.
     - ``done``: the head has stopped training (head early stop, DRS_SPEC §3);
       :class:`~torchrl_drs.DiscriminatorLoss` skips it.
 
@@ -54,23 +85,37 @@ class StageDiscriminator(nn.Module):
         self.obs_dim = obs_dim
         self.n_stages = n_stages
         self.hidden = hidden
-        self.weight1 = nn.Parameter(torch.empty(n_stages, hidden, obs_dim))
-        self.bias1 = nn.Parameter(torch.empty(n_stages, hidden))
-        self.weight2 = nn.Parameter(torch.empty(n_stages, 1, hidden))
-        self.bias2 = nn.Parameter(torch.empty(n_stages, 1))
+        # One Parameter per head and layer (not one stacked [K, ...] Parameter): an
+        # optimiser then keeps each head's own Adam step count and moments, and a head
+        # that takes no part in a step (done, or no data yet) gets no gradient at all
+        # (None, not zero), so Adam leaves it untouched. The forward stacks them.
+        shapes = {_W1: (hidden, obs_dim), _B1: (hidden,), _W2: (1, hidden), _B2: (1,)}
+        for name, shape in shapes.items():
+            params = [nn.Parameter(torch.empty(shape)) for _ in range(n_stages)]
+            self.add_module(name, nn.ParameterList(params))
         self.register_buffer("trained", torch.zeros(n_stages, dtype=torch.bool))
         self.register_buffer("done", torch.zeros(n_stages, dtype=torch.bool))
+        # state dicts keep the stacked layout of format 1 (weight1: [K, hidden, obs_dim], ...)
+        self.register_state_dict_post_hook(_stack_state_dict)
+        self.register_load_state_dict_pre_hook(_split_state_dict)
         self.reset_parameters()
 
     def reset_parameters(self) -> None:
         """Initialises every head like a pair of fresh ``nn.Linear`` layers."""
         with torch.no_grad():
-            for w, b in ((self.weight1, self.bias1), (self.weight2, self.bias2)):
-                fan_in = w.shape[-1]
-                for k in range(self.n_stages):
-                    nn.init.kaiming_uniform_(w[k], a=math.sqrt(5))
+            for w, b in ((_W1, _B1), (_W2, _B2)):
+                weights, biases = getattr(self, w), getattr(self, b)
+                fan_in = weights[0].shape[-1]
+                for weight in weights:
+                    nn.init.kaiming_uniform_(weight, a=math.sqrt(5))
                 bound = 1.0 / math.sqrt(fan_in)
-                nn.init.uniform_(b, -bound, bound)
+                # one draw for all heads' biases, in the order of the stacked layout
+                # (initial weights are bit-identical to format 1's for the same seed)
+                drawn = nn.init.uniform_(
+                    torch.empty(self.n_stages, *biases[0].shape), -bound, bound
+                )
+                for k, bias in enumerate(biases):
+                    bias.copy_(drawn[k])
         self.trained.zero_()
         self.done.zero_()
 
@@ -81,6 +126,36 @@ class StageDiscriminator(nn.Module):
                 f"discriminator was built for obs_dim={self.obs_dim}. Check the "
                 "observation key and that the stage indicators are appended."
             )
+
+    def stacked(
+        self, grad_heads: torch.Tensor | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+        """The heads' weights stacked: ``w1 [K, hidden, obs_dim], b1 [K, hidden], w2 [K, 1, hidden], b2 [K, 1]``.
+
+        Args:
+            grad_heads (torch.Tensor, optional): bool ``[K]``, on the CPU; heads outside
+                it are detached, so a backward pass gives them no gradient. ``None``:
+                every head keeps its graph.
+
+        Examples:
+            >>> import torch
+            >>> disc = StageDiscriminator(3, 2, hidden=4)
+            >>> [tuple(t.shape) for t in disc.stacked()]
+            [(2, 4, 3), (2, 4), (2, 1, 4), (2, 1)]
+        """
+        keep = None if grad_heads is None else grad_heads.tolist()
+        out = []
+        for name in (_W1, _B1, _W2, _B2):
+            params = list(getattr(self, name))
+            if keep is not None:
+                params = [p if k else p.detach() for p, k in zip(params, keep, strict=True)]
+            out.append(torch.stack(params))
+        return out[0], out[1], out[2], out[3]
+
+    @property
+    def device(self) -> torch.device:
+        """The device of the heads' weights."""
+        return getattr(self, _W1)[0].device
 
     def logits(self, obs: torch.Tensor) -> torch.Tensor:
         """Evaluates every head on the same observations.
@@ -97,15 +172,20 @@ class StageDiscriminator(nn.Module):
             torch.Size([2])
         """
         self._check_obs(obs)
-        obs = obs.to(self.weight1.dtype)
-        h = torch.sigmoid(torch.einsum("...d,khd->...kh", obs, self.weight1) + self.bias1)
-        return (h * self.weight2.squeeze(1)).sum(-1) + self.bias2.squeeze(-1)
+        w1, b1, w2, b2 = self.stacked()
+        obs = obs.to(w1.dtype)
+        h = torch.sigmoid(torch.einsum("...d,khd->...kh", obs, w1) + b1)
+        return (h * w2.squeeze(1)).sum(-1) + b2.squeeze(-1)
 
-    def logits_per_head(self, obs: torch.Tensor) -> torch.Tensor:
+    def logits_per_head(
+        self, obs: torch.Tensor, grad_heads: torch.Tensor | None = None
+    ) -> torch.Tensor:
         """Evaluates head ``k`` on its own batch ``obs[k]``.
 
         Args:
             obs (torch.Tensor): ``[K, N, obs_dim]``.
+            grad_heads (torch.Tensor, optional): bool ``[K]`` (CPU): only these heads
+                get gradients from a backward pass (see :meth:`stacked`).
 
         Returns:
             The logits ``[K, N]``.
@@ -121,9 +201,10 @@ class StageDiscriminator(nn.Module):
                 f"StageDiscriminator.logits_per_head: expected [K={self.n_stages}, N, "
                 f"{self.obs_dim}], got {tuple(obs.shape)}."
             )
-        obs = obs.to(self.weight1.dtype)
-        h = torch.sigmoid(torch.baddbmm(self.bias1.unsqueeze(1), obs, self.weight1.transpose(1, 2)))
-        return torch.baddbmm(self.bias2.unsqueeze(1), h, self.weight2.transpose(1, 2)).squeeze(-1)
+        w1, b1, w2, b2 = self.stacked(grad_heads)
+        obs = obs.to(w1.dtype)
+        h = torch.sigmoid(torch.baddbmm(b1.unsqueeze(1), obs, w1.transpose(1, 2)))
+        return torch.baddbmm(b2.unsqueeze(1), h, w2.transpose(1, 2)).squeeze(-1)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Same as :meth:`logits`."""
@@ -131,6 +212,9 @@ class StageDiscriminator(nn.Module):
 
     def mark_all_trained(self) -> StageDiscriminator:
         """Marks every head trained and done (reward reuse: the heads are frozen).
+
+        For a reward artifact whose heads all trained (e.g. the reference
+        implementation's); :meth:`freeze` keeps the saved ``trained`` mask instead.
 
         Examples:
             >>> StageDiscriminator(3, 2).mark_all_trained().trained
@@ -140,6 +224,32 @@ class StageDiscriminator(nn.Module):
         self.done.fill_(True)
         return self
 
+    def freeze(self) -> StageDiscriminator:
+        """Marks every head done and stops gradients (reward reuse); ``trained`` is kept.
+
+        Examples:
+            >>> disc = StageDiscriminator(3, 2).freeze()
+            >>> disc.done, disc.trained, any(p.requires_grad for p in disc.parameters())
+            (tensor([True, True]), tensor([False, False]), False)
+        """
+        self.done.fill_(True)
+        self.requires_grad_(False)
+        return self
+
+    def mark_trained(self, heads: torch.Tensor) -> StageDiscriminator:
+        """Marks ``heads`` (bool ``[K]``) trained: call it after the optimiser stepped them.
+
+        The DrS reward uses ``tanh(D_k)`` only for trained heads. :func:`discriminator_step`
+        (and the trainer) call it with the loss's ``active_heads`` after ``optimizer.step()``.
+
+        Examples:
+            >>> import torch
+            >>> StageDiscriminator(3, 2).mark_trained(torch.tensor([True, False])).trained
+            tensor([ True, False])
+        """
+        self.trained |= heads.to(self.trained.device, torch.bool)
+        return self
+
     def head_state_dict(self, k: int) -> dict[str, torch.Tensor]:
         """Head ``k`` in the layout of ``nn.Sequential(Linear, Sigmoid, Linear)``.
 
@@ -147,12 +257,7 @@ class StageDiscriminator(nn.Module):
             >>> sorted(StageDiscriminator(3, 2).head_state_dict(0))
             ['0.bias', '0.weight', '2.bias', '2.weight']
         """
-        return {
-            "0.weight": self.weight1[k].detach().clone(),
-            "0.bias": self.bias1[k].detach().clone(),
-            "2.weight": self.weight2[k].detach().clone(),
-            "2.bias": self.bias2[k].detach().clone(),
-        }
+        return {key: getattr(self, name)[k].detach().clone() for key, name in _HEAD_LAYOUT.items()}
 
     def load_head_state_dict(self, k: int, state: dict[str, torch.Tensor]) -> None:
         """Loads head ``k`` from the ``nn.Sequential(Linear, Sigmoid, Linear)`` layout.
@@ -160,28 +265,21 @@ class StageDiscriminator(nn.Module):
         Examples:
             >>> a, b = StageDiscriminator(3, 2), StageDiscriminator(3, 2)
             >>> b.load_head_state_dict(1, a.head_state_dict(1))
-            >>> bool((a.weight1[1] == b.weight1[1]).all())
+            >>> bool((a.head_state_dict(1)["0.weight"] == b.head_state_dict(1)["0.weight"]).all())
             True
         """
-        expected = {
-            "0.weight": (self.hidden, self.obs_dim),
-            "0.bias": (self.hidden,),
-            "2.weight": (1, self.hidden),
-            "2.bias": (1,),
-        }
-        for name, shape in expected.items():
-            if name not in state:
-                raise KeyError(f"StageDiscriminator: head {k} state lacks {name!r}.")
-            if tuple(state[name].shape) != shape:
+        for key, name in _HEAD_LAYOUT.items():
+            param = getattr(self, name)[k]
+            if key not in state:
+                raise KeyError(f"StageDiscriminator: head {k} state lacks {key!r}.")
+            if tuple(state[key].shape) != tuple(param.shape):
                 raise ValueError(
-                    f"StageDiscriminator: head {k} {name!r} has shape "
-                    f"{tuple(state[name].shape)}, expected {shape}."
+                    f"StageDiscriminator: head {k} {key!r} has shape "
+                    f"{tuple(state[key].shape)}, expected {tuple(param.shape)}."
                 )
         with torch.no_grad():
-            self.weight1[k].copy_(state["0.weight"])
-            self.bias1[k].copy_(state["0.bias"])
-            self.weight2[k].copy_(state["2.weight"])
-            self.bias2[k].copy_(state["2.bias"])
+            for key, name in _HEAD_LAYOUT.items():
+                getattr(self, name)[k].copy_(state[key])
 
     def extra_repr(self) -> str:
         return f"obs_dim={self.obs_dim}, n_stages={self.n_stages}, hidden={self.hidden}"

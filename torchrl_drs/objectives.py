@@ -31,9 +31,11 @@ class DiscriminatorLoss(LossModule):
       success or no failure data yet, whose rows are padding.
 
     A head is *active* when it has data and is not ``done`` (head early stop).
-    Inactive heads contribute nothing and are reported. While gradients are
-    enabled, the loss marks the active heads ``trained`` on the discriminator (the
-    caller steps the optimizer right after), so the reward starts using them.
+    Inactive heads contribute nothing, get no gradient (``grad`` stays ``None``, so an
+    optimiser leaves them untouched) and are reported. The loss changes no state: after
+    ``optimizer.step()``, mark the stepped heads trained with
+    ``disc.mark_trained(out["active_heads"])`` so the reward starts using them
+    (:func:`~torchrl_drs.trainer.discriminator_step` does both).
 
     Output entries: ``loss_discriminator`` (sum of the active heads' losses),
     ``loss_per_head`` ``[K]`` (0 where inactive), ``accuracy_per_head`` ``[K]``
@@ -56,6 +58,7 @@ class DiscriminatorLoss(LossModule):
         ... )
         >>> out = loss(batch)
         >>> out["loss_discriminator"].backward()
+        >>> _ = disc.mark_trained(out["active_heads"])  # after optimizer.step()
         >>> out["skipped_no_data"], disc.trained
         (tensor([False,  True]), tensor([ True, False]))
     """
@@ -103,26 +106,25 @@ class DiscriminatorLoss(LossModule):
             has_data = torch.ones(n, dtype=torch.bool, device=success.device)
         elif has_data.ndim == 2:
             has_data = has_data.any(-1)
-        has_data = has_data.to(disc.done.device)
-        active = has_data & ~disc.done
-
-        logits_s = disc.logits_per_head(success)
-        logits_f = disc.logits_per_head(failure)
+        # on the CPU: which heads get a gradient is decided in Python (per-head params)
+        active = has_data.to("cpu", torch.bool) & ~disc.done.cpu()
+        grad_heads = active if torch.is_grad_enabled() else None
+        logits_s = disc.logits_per_head(success, grad_heads=grad_heads)
+        logits_f = disc.logits_per_head(failure, grad_heads=grad_heads)
+        active = active.to(logits_s.device)
         # BCE with logits over the concatenated success (1) / failure (0) batch.
         per_head = 0.5 * (F.softplus(-logits_s).mean(-1) + F.softplus(logits_f).mean(-1))
         loss = (per_head * active).sum()
         with torch.no_grad():
             acc = 0.5 * ((logits_s > 0).float().mean(-1) + (logits_f < 0).float().mean(-1))
             acc = torch.where(active, acc, torch.full_like(acc, float("nan")))
-        if torch.is_grad_enabled():
-            disc.trained |= active
         return TensorDict(
             {
                 "loss_discriminator": loss,
                 "loss_per_head": (per_head * active).detach(),
                 "accuracy_per_head": acc,
                 "active_heads": active,
-                "skipped_no_data": ~has_data,
+                "skipped_no_data": ~has_data.to(active.device),
                 "skipped_done": disc.done.clone(),
             },
             batch_size=[],

@@ -79,7 +79,7 @@ def stage_reward(
         return (k.to(torch.float32) / n - 2.0).unsqueeze(-1)
     device = obs.device
     with torch.no_grad():
-        param_device = discriminator.weight1.device
+        param_device = discriminator.device
         h = torch.tanh(discriminator.logits(obs.to(param_device)))
         h = torch.where(discriminator.trained, h, torch.zeros_like(h)).to(device, torch.float32)
     if formulation == "sum_tanh":

@@ -346,6 +346,7 @@ def discriminator_step(
     optimizer.zero_grad(set_to_none=True)
     out["loss_discriminator"].backward()
     optimizer.step()
+    disc.mark_trained(out["active_heads"])  # only heads that took this step
     return out
 
 
