@@ -155,6 +155,7 @@ def main(argv: list[str] | None = None) -> None:
             optim.zero_grad()
             out["loss_discriminator"].backward()
             optim.step()
+            disc.mark_trained(out["active_heads"])  # the reward uses stepped heads only
         acc = (
             "-"
             if out is None
