@@ -55,14 +55,25 @@ def test_task_configs_read_their_family(task: str) -> None:
     validate_config(cfg)
 
 
-@pytest.mark.parametrize("family", ["pick_place", "turn_faucet", "open_cabinet_door", "pick_cube"])
-def test_maniskill_env_reports_every_key_the_family_reads(family: str) -> None:
-    # the family's indicators and the env's evaluate() agree: built from the task config
-    name = f"{family}_train" if family != "pick_cube" else "pick_cube"
-    cfg = _task(name)
-    env = instantiate(cfg.task.env, num_envs=1, seed=0, reward_mode="sparse")
+@pytest.mark.parametrize(
+    "task", [t for t in TASK_CONFIGS if not t.startswith(("navigation", "point"))]
+)
+def test_shipped_maniskill_configs_build_and_step_with_cuda_present(task: str, monkeypatch) -> None:
+    # device=cpu on a CUDA machine: the simulator follows `device` (physx_cpu), so the
+    # configs' CPU-only options (reconfiguration_freq) work as shipped; and the family's
+    # indicators agree with the env's evaluate() (every key it reads is in the output)
+    import torch
+
+    from torchrl_drs.trainer import make_env
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    cfg = _task(task, "device=cpu")
+    env = make_env(cfg, num_envs=2, seed=0)
     try:
-        get_family(family).check_info_keys(env.observation_spec.keys())
+        assert env.base_env.sim_backend == "physx_cpu"
+        get_family(cfg.task.family).check_info_keys(env.base_env.observation_spec.keys())
+        td = env.rand_step(env.reset())
+        assert td["next", "stage"].shape == (2, 1)
     finally:
         env.close()
 

@@ -316,3 +316,17 @@ def test_no_vulkan_and_asset_prompt_in_a_fresh_process(tmp_path):
         env=env,
     )
     assert proc.returncode == 0 and proc.stdout.strip().endswith("OK"), proc.stdout + proc.stderr
+
+
+def test_auto_sim_backend_follows_the_device(monkeypatch):
+    from torchrl_drs.envs.maniskill.env import _resolve_sim_backend
+
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)
+    assert _resolve_sim_backend("auto", 16, "cpu") == ("physx_cpu", False)
+    assert _resolve_sim_backend("auto", 1, "cuda") == ("physx_cuda", True)
+    assert _resolve_sim_backend("auto", 16, "cuda:1") == ("physx_cuda:1", True)
+    assert _resolve_sim_backend("auto", 16, None) == ("physx_cuda", True)  # no device: as before
+    assert _resolve_sim_backend("physx_cpu", 16, "cuda") == ("physx_cpu", False)  # explicit wins
+    env = ManiSkillEnv("PickCube-v1", 2, device="cpu", reconfiguration_freq=4, seed=0)
+    assert env.sim_backend == "physx_cpu"
+    env.close()

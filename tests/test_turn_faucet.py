@@ -145,3 +145,30 @@ def test_scripted_demos_record_and_convert(tmp_path):
     )
     with pytest.raises(ValueError, match="generated faucets"):
         tf.FAMILY.make_demos(1, tmp_path / "x.h5", faucets="partnet")
+
+
+def test_episode_init_is_maniskills_on_the_cpu_and_indexes_scenes_on_partial_resets(monkeypatch):
+    from mani_skill.envs.tasks.tabletop.turn_faucet import TurnFaucetEnv
+
+    env = _env("train")
+    base = env.unwrapped
+    ours = [env.reset(seed=s)[0].clone() for s in (0, 1, 2)]
+    monkeypatch.setattr(
+        tf.TurnFaucetSetEnv, "_initialize_episode", TurnFaucetEnv._initialize_episode
+    )
+    theirs = [env.reset(seed=s)[0].clone() for s in (0, 1, 2)]
+    assert all(torch.equal(a, b) for a, b in zip(ours, theirs, strict=True))  # same episodes
+    monkeypatch.undo()
+
+    # a partial reset of scene 0 among 4 (the GPU case), per-scene tensors stretched to 4 rows
+    base.model_offsets = base.model_offsets.repeat(4, 1)
+    base.target_link_pos = torch.full((4, 3), 7.0)
+    base.target_joint_axis = torch.full((4, 3), 7.0)
+    env_idx = torch.tensor([0])
+    with pytest.raises(RuntimeError):  # ManiSkill 3.0.1's own: [1] batch vs [4] offsets
+        TurnFaucetEnv._initialize_episode(base, env_idx, {})
+    base.target_link_pos = torch.full((4, 3), 7.0)
+    tf.TurnFaucetSetEnv._initialize_episode(base, env_idx, {})
+    assert (base.target_link_pos[1:] == 7.0).all() and (base.target_joint_axis[1:] == 7.0).all()
+    assert not (base.target_link_pos[0] == 7.0).any()
+    env.close()

@@ -94,8 +94,15 @@ def _import_maniskill() -> None:
             importlib.import_module(f"{tasks.__name__}.{info.name}")
 
 
-def _resolve_sim_backend(sim_backend: str, num_envs: int) -> tuple[str, bool]:
-    """Returns (ManiSkill sim_backend string, is_gpu)."""
+def _resolve_sim_backend(
+    sim_backend: str, num_envs: int, device: torch.device | str | None = None
+) -> tuple[str, bool]:
+    """Returns (ManiSkill sim_backend string, is_gpu).
+
+    ``"auto"`` follows ``device`` when one is given (``cuda[:N]`` -> ``physx_cuda[:N]``,
+    ``cpu`` -> ``physx_cpu``); without one it picks the GPU when ``num_envs > 1`` and
+    CUDA is available.
+    """
     if not isinstance(sim_backend, str):
         raise TypeError(f"sim_backend must be a string, got {type(sim_backend).__name__}.")
     name = sim_backend.split(":", 1)[0]
@@ -105,6 +112,12 @@ def _resolve_sim_backend(sim_backend: str, num_envs: int) -> tuple[str, bool]:
             "(or 'physx_cuda:N' for GPU N)."
         )
     if name == "auto":
+        if device is not None:
+            device = torch.device(device)
+            if device.type == "cuda":
+                index = "" if device.index is None else f":{device.index}"
+                return f"physx_cuda{index}", True
+            return "physx_cpu", False
         gpu = num_envs > 1 and torch.cuda.is_available()
         return ("physx_cuda" if gpu else "physx_cpu"), gpu
     if name in _CPU_NAMES:
@@ -391,7 +404,7 @@ class ManiSkillEnv(EnvBase):
             raise ValueError(
                 f"video_format must be one of {list(VIDEO_FORMATS)}, got {video_format!r}."
             )
-        backend, gpu = _resolve_sim_backend(sim_backend, num_envs)
+        backend, gpu = _resolve_sim_backend(sim_backend, num_envs, device)
         if gpu and num_envs > 1 and env_kwargs.get("reconfiguration_freq"):
             raise ValueError(
                 f"reconfiguration_freq={env_kwargs['reconfiguration_freq']} cannot work with "
@@ -587,7 +600,9 @@ class ManiSkillEnv(EnvBase):
         return TensorDict(out, batch_size=self.batch_size, device=self.device)
 
     def _out(self, value: torch.Tensor) -> torch.Tensor:
-        return value.to(self.device, non_blocking=True) if self._to_out else value
+        # A blocking copy: torchrl reads done / observation on the host right after the
+        # step, and a non_blocking device-to-host copy would need a stream sync first.
+        return value.to(self.device) if self._to_out else value
 
     @property
     def episode_seeds(self) -> torch.Tensor:

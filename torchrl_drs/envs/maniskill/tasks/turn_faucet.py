@@ -38,11 +38,13 @@ ensure_vulkan_icd()  # before SAPIEN / ManiSkill are imported (they create the V
 
 import sapien
 from mani_skill.envs.tasks.tabletop.turn_faucet import TurnFaucetEnv
+from mani_skill.envs.utils import randomization
 from mani_skill.utils import common
 from mani_skill.utils.registration import register_env
 from mani_skill.utils.scene_builder.table.scene_builder import TableSceneBuilder
 from mani_skill.utils.structs.articulation import Articulation
 from mani_skill.utils.structs.link import Link
+from mani_skill.utils.structs.pose import Pose
 
 from torchrl_drs.envs.maniskill.assets._partnet_layout import (
     downloaded_urdfs,
@@ -186,6 +188,35 @@ class TurnFaucetSetEnv(TurnFaucetEnv):
         self.target_angle[torch.isinf(qmax)] = torch.pi / 2
         self.target_angle_diff = self.target_angle - self.init_angle
         self.target_joint_axis = torch.zeros((self.num_envs, 3), device=self.device)
+
+    def _initialize_episode(self, env_idx: torch.Tensor, options: dict) -> None:
+        # TurnFaucetEnv._initialize_episode indexed by env_idx: ManiSkill 3.0.1's writes
+        # model_offsets[:, 2] (every scene) into a [len(env_idx)] batch and replaces
+        # target_link_pos for every scene, so a partial reset of a GPU env (one env, many
+        # scenes) crashes there. Same draws in the same order, so CPU episodes are unchanged.
+        with torch.device(self.device):
+            self.scene_builder.initialize(env_idx)
+            b = len(env_idx)
+            p = torch.zeros((b, 3))
+            p[:, :2] = randomization.uniform(-0.05, 0.05, size=(b, 2))
+            p[:, 2] = self.model_offsets[env_idx, 2]
+            q = randomization.random_quaternions(
+                n=b, lock_x=True, lock_y=True, bounds=(-torch.pi / 12, torch.pi / 12)
+            )
+            self.faucet.set_pose(Pose.create_from_pq(p, q))
+            if self.gpu_sim_enabled:  # apply the poses, update the link poses
+                self.scene._gpu_apply_all()
+                self.scene.px.gpu_update_articulation_kinematics()
+                self.scene.px.step()
+                self.scene._gpu_fetch_all()
+            cmass = (self.target_switch_link.pose * self.target_switch_link.cmass_local_pose).p
+            old = getattr(self, "target_link_pos", None)
+            if old is None or old.shape != cmass.shape:
+                self.target_link_pos = cmass.clone()
+            else:
+                self.target_link_pos[env_idx] = cmass[env_idx]
+            joint_pose = self.target_switch_link.joint.get_global_pose().to_transformation_matrix()
+            self.target_joint_axis[env_idx] = joint_pose[env_idx, :3, 0]
 
     @property
     def handle_pos(self) -> torch.Tensor:
