@@ -405,6 +405,8 @@ class StageBuffers:
                 buf.extend(TensorDict(observation=rows.to(self.device), batch_size=rows.shape[:1]))
                 buf._writer._cursor = cursor % self.capacity
         self._n_envs = state["n_envs"]
-        self._episode_base = state["episode_base"]
+        base = state["episode_base"]
+        # a CPU-side counter, whatever map_location the checkpoint was restored with
+        self._episode_base = None if base is None else base.to("cpu")
         self._time = int(state["time"])
         self._pending = state["pending"]

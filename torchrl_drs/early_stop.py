@@ -99,7 +99,8 @@ class HeadEarlyStop:
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         """Restores :meth:`state_dict`."""
-        self.done = state["done"].clone()
-        self.reach_rates = state["reach_rates"].clone()
-        self._reached = state["reached"].clone()
+        # CPU-side counters, whatever map_location the checkpoint was restored with
+        self.done = state["done"].to("cpu", copy=True)
+        self.reach_rates = state["reach_rates"].to("cpu", copy=True)
+        self._reached = state["reached"].to("cpu", copy=True)
         self._episodes = int(state["episodes"])
