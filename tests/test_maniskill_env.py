@@ -330,3 +330,22 @@ def test_auto_sim_backend_follows_the_device(monkeypatch):
     env = ManiSkillEnv("PickCube-v1", 2, device="cpu", reconfiguration_freq=4, seed=0)
     assert env.sim_backend == "physx_cpu"
     env.close()
+
+
+def test_a_closed_env_says_who_closed_it_and_how_to_keep_it_open():
+    from torchrl.collectors import Collector
+
+    env = ManiSkillEnv("PickCube-v1", 2, seed=0)
+    for _ in Collector(env, None, frames_per_batch=4, total_frames=8):
+        pass
+    with pytest.raises(RuntimeError, match=r"is closed by collectors/.*total_frames=-1"):
+        env.rollout(3)
+    # the fix the message gives keeps the env usable
+    env = ManiSkillEnv("PickCube-v1", 2, seed=0)
+    collector = Collector(env, None, frames_per_batch=4, total_frames=-1)
+    for i, _ in enumerate(collector):
+        if i == 1:
+            break
+    collector.shutdown(close_env=False)
+    assert env.rollout(3)["next", "observation"].shape[:2] == (2, 3)
+    env.close()

@@ -27,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import difflib
 import os
+import traceback
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -272,6 +273,16 @@ class _SubEnv:
     @property
     def base(self) -> Any:
         return self.env.unwrapped
+
+
+def _closer() -> str | None:
+    """The innermost caller outside torchrl's env classes and this module (who closed the env)."""
+    here = Path(__file__).resolve()
+    for frame in reversed(traceback.extract_stack()[:-2]):
+        path = Path(frame.filename)
+        if path.resolve() != here and "torchrl/envs" not in path.as_posix():
+            return f"{'/'.join(path.parts[-2:])}:{frame.lineno} ({frame.name})"
+    return None
 
 
 class ManiSkillEnv(EnvBase):
@@ -637,7 +648,19 @@ class ManiSkillEnv(EnvBase):
             self._video.add(frame[0])
 
     # ------------------------------------------------------------------ EnvBase API
+    def _check_open(self) -> None:
+        if not self._subs:
+            by = f" by {self._closed_by}" if getattr(self, "_closed_by", None) else ""
+            raise RuntimeError(
+                f"{self!r} is closed{by}; it cannot step or reset. torchrl's Collector closes "
+                "its env when it reaches total_frames, and at shutdown() or garbage collection. "
+                "Fix: give the collector an env of its own (e.g. a second env for evaluation), "
+                "or run it with total_frames=-1, break out of the loop yourself and call "
+                "collector.shutdown(close_env=False)."
+            )
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        self._check_open()
         partial = tensordict.get("_step", None)
         if partial is not None and not bool(partial.all()):
             raise NotImplementedError(
@@ -691,6 +714,7 @@ class ManiSkillEnv(EnvBase):
         return next_tensordict_out
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any) -> TensorDictBase:
+        self._check_open()
         mask = None if tensordict is None else tensordict.get("_reset", None)
         if mask is not None:
             mask = mask.reshape(self.num_envs).to("cpu", torch.bool)
@@ -739,6 +763,9 @@ class ManiSkillEnv(EnvBase):
             if len(self._video._frames) > 1:
                 self._video.close()
             self._video._frames.clear()
+        if getattr(self, "_subs", None):
+            # who closed it, for the error a later step raises (usually a Collector)
+            self._closed_by = _closer()
         for sub in getattr(self, "_subs", []):
             with contextlib.suppress(Exception):
                 sub.env.close()
