@@ -6,6 +6,7 @@ defaults:
   - algo: sac
   - reward: drs
   - logger: csv
+  - override hydra/help: learn
   - _self_
 
 phase: learn

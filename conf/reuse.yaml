@@ -7,6 +7,7 @@ defaults:
   - algo: sac
   - reward: drs
   - logger: csv
+  - override hydra/help: reuse
   - _self_
 
 phase: reuse
