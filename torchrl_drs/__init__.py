@@ -6,8 +6,7 @@ Examples:
     ['drs', 'semi_sparse', 'stage_offset', 'sum_tanh']
 """
 
-from torchrl_drs.buffers import StageBuffers, proportional_counts
-from torchrl_drs.checkpoint import (
+from torchrl_drs.artifact import (
     REWARD_FORMAT,
     RewardCompatibilityError,
     check_compatible,
@@ -15,6 +14,7 @@ from torchrl_drs.checkpoint import (
     load_reward,
     save_reward,
 )
+from torchrl_drs.buffers import StageBuffers, proportional_counts
 from torchrl_drs.demos import UnsafePickleError, load_reference_demos
 from torchrl_drs.early_stop import HeadEarlyStop
 from torchrl_drs.envs.family import register_resolver as _register_resolver

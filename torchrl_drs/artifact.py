@@ -1,4 +1,13 @@
-"""Reward artifacts: save, load (safely), check against an env, import the reference format."""
+"""Reward artifacts: save, load (safely), check against an env, import the reference format.
+
+A reward artifact is the learned reward alone: the discriminator heads, their
+``trained`` / ``done`` masks and the metadata that says what they were trained on
+(observation key and size, number of stages, indicator names, formulation, task
+family, package versions). Run checkpoints (agent, optimizers, replay and stage
+buffers, RNG states) are torchrl's, written by :mod:`torchrl_drs.trainer`; they are not
+handled here. Up to 0.1 this module was ``torchrl_drs.checkpoint``; that path still
+imports, with a ``DeprecationWarning``, for one more release.
+"""
 
 from __future__ import annotations
 
@@ -196,7 +205,7 @@ def check_compatible(
         >>> check_compatible({"obs_dim": 6, "n_stages": 2}, spec)
         Traceback (most recent call last):
         ...
-        torchrl_drs.checkpoint.RewardCompatibilityError: ...
+        torchrl_drs.artifact.RewardCompatibilityError: ...
     """
     if isinstance(env_or_spec, EnvBase):
         spec = env_or_spec.observation_spec
