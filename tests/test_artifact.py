@@ -1,12 +1,18 @@
 from __future__ import annotations
 
+import importlib
 import pickle
+import subprocess
+import sys
+import warnings
 
 import pytest
 import torch
 from torchrl.envs import TransformedEnv
 from walk_env import WalkEnv
 
+import torchrl_drs
+import torchrl_drs.artifact
 from torchrl_drs import (
     RewardCompatibilityError,
     StageDiscriminator,
@@ -137,3 +143,40 @@ def test_crafted_pickle_is_refused_without_running(tmp_path):
     obj_arr.write_bytes(pickle.dumps([{"observations": [np.array([1, "a"], dtype=object)]}]))
     with pytest.raises(UnsafePickleError):
         load_reference_demos(obj_arr)
+
+
+ARTIFACT_NAMES = [
+    "REWARD_FORMAT",
+    "RewardCompatibilityError",
+    "atomic_torch_save",
+    "check_compatible",
+    "import_reference_checkpoint",
+    "load_reward",
+    "save_reward",
+]
+
+
+def test_package_exports_come_from_the_artifact_module():
+    for name in ARTIFACT_NAMES:
+        if name in torchrl_drs.__all__:
+            assert getattr(torchrl_drs, name) is getattr(torchrl_drs.artifact, name)
+    assert torchrl_drs.load_reward.__module__ == "torchrl_drs.artifact"
+    assert torchrl_drs.RewardCompatibilityError.__module__ == "torchrl_drs.artifact"
+    # importing the package (and its trainer-free API) never touches the old path
+    code = "import sys, torchrl_drs; sys.exit('torchrl_drs.checkpoint' in sys.modules)"
+    assert subprocess.run([sys.executable, "-c", code], timeout=300).returncode == 0
+
+
+def test_old_checkpoint_path_still_imports_and_warns():
+    sys.modules.pop("torchrl_drs.checkpoint", None)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        old = importlib.import_module("torchrl_drs.checkpoint")
+    messages = [str(w.message) for w in caught if issubclass(w.category, DeprecationWarning)]
+    assert any("renamed torchrl_drs.artifact" in m for m in messages), messages
+    assert sorted(old.__all__) == sorted(ARTIFACT_NAMES)
+    for name in ARTIFACT_NAMES:
+        assert getattr(old, name) is getattr(torchrl_drs.artifact, name)
+    # an error raised by the new module is caught under the old name
+    with pytest.raises(old.RewardCompatibilityError):
+        check_compatible({"obs_dim": 5, "n_stages": 2}, WalkEnv(num_envs=2).observation_spec)
