@@ -1,7 +1,7 @@
 # Shared by conf/learn.yaml and conf/reuse.yaml (the two phases differ by config only).
 seed: 0
 device: cpu            # cpu | cuda (also the ManiSkill sim device)
-threads: 1             # torch / OMP threads (PLATFORM.md: 1 is fastest under load on 2 cores)
+threads: 1             # torch / OMP threads (docs/platform.md: 1 is fastest under load on 2 cores)
 total_steps: ???       # env steps, all envs together
 log_every: 10000       # env steps per logging window (head early stop is judged per window)
 progress: true         # tqdm bar

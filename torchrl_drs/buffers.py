@@ -43,7 +43,7 @@ def proportional_counts(sizes: list[int], n: int) -> list[int]:
 class StageBuffers:
     """``K + 1`` buffers ``B_0 .. B_K`` of next observations, filled by episode routing.
 
-    When an episode ends (DRS_SPEC §4): if it reached stage ``K`` (success) the whole
+    When an episode ends (docs/method.md §4): if it reached stage ``K`` (success) the whole
     trajectory goes to ``B_K``; otherwise, with ``m`` its highest stage and ``t*``
     the *last* step at which stage ``m`` holds, steps ``0..t*`` go to ``B_m`` and
     the tail is dropped. Head ``k`` draws its success states from ``B_{k+1..K}``

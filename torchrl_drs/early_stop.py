@@ -12,7 +12,7 @@ __all__ = ["HeadEarlyStop"]
 
 
 class HeadEarlyStop:
-    """Decides which discriminator heads are done training (DRS_SPEC §3, ``disc_th``).
+    """Decides which discriminator heads are done training (docs/method.md §3, ``disc_th``).
 
     Fed with the highest stage of each finished training episode
     (:meth:`~torchrl_drs.StageBuffers.extend` returns them). At the end of each

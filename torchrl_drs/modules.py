@@ -15,7 +15,7 @@ class StageDiscriminator(nn.Module):
 
     Head ``k`` scores how much a next state looks like "success for stage k"
     (it belongs to a trajectory that went beyond stage ``k``) rather than
-    "failure for stage k" (DRS_SPEC §3). The heads' weights are stored stacked
+    "failure for stage k" (docs/method.md §3). The heads' weights are stored stacked
     (``weight1: [K, hidden, obs_dim]`` ...), so that all heads are evaluated in
     one batched matrix product instead of a Python loop over heads; each head is
     initialised exactly like an independent :class:`torch.nn.Linear` pair.
@@ -25,7 +25,7 @@ class StageDiscriminator(nn.Module):
 
     - ``trained``: the head has taken at least one update; the DrS reward uses
       ``tanh(D_k)`` only for trained heads.
-    - ``done``: the head has stopped training (head early stop, DRS_SPEC §3);
+    - ``done``: the head has stopped training (head early stop, docs/method.md §3);
       :class:`~torchrl_drs.DiscriminatorLoss` skips it.
 
     Args:

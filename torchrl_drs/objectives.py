@@ -16,7 +16,7 @@ __all__ = ["DiscriminatorLoss"]
 
 
 class DiscriminatorLoss(LossModule):
-    """Per-head binary cross-entropy of the DrS discriminator (DRS_SPEC §3).
+    """Per-head binary cross-entropy of the DrS discriminator (docs/method.md §3).
 
     Head ``k`` learns to tell "success for stage k" next states (label 1) from
     "failure for stage k" next states (label 0). All heads are computed in one

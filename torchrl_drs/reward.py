@@ -37,7 +37,7 @@ def stage_reward(
     With ``K`` stages and ``h_k = tanh(D_k(s'))`` for a trained head ``k < K``
     (``0`` for an untrained head and for ``k = K``):
 
-    - ``"drs"`` (DRS_SPEC §2): ``(3k + h_k) / (3K) - 2``, in ``(-2 - 1/(3K), -1]``;
+    - ``"drs"`` (docs/method.md §2): ``(3k + h_k) / (3K) - 2``, in ``(-2 - 1/(3K), -1]``;
       exactly ``-1`` at success, and the stage bands never overlap.
     - ``"sum_tanh"`` (the appendix E.3 ablation): ``sum_j h_j`` over all trained heads.
     - ``"semi_sparse"``: ``k``.

@@ -4,7 +4,7 @@ A task family with ``K`` stages designs ``K - 1`` boolean indicators of the next
 state; the task's success signal is the ``K``-th. The indicators are made
 monotone (an indicator that holds implies every earlier one) and the stage of a
 state is the number of indicators that hold, an integer in ``0..K``
-(DRS_SPEC §1).
+(docs/method.md §1).
 """
 
 from __future__ import annotations

@@ -265,7 +265,7 @@ class NavigationEnv(BatchedTorchEnv):
             (test, gates at ``x = 6, 10``); see :data:`MAPS`. Defaults to ``"A"``
             unless ``gates`` is given.
         max_steps (int): time limit in steps. Defaults to ``100``, the limit of the
-            independent prototype (FINDINGS.md, "Navigation"): the longest
+            independent prototype (docs/findings.md §1): the longest
             shortest path from a start to a goal is 28 steps on both maps,
             so 100 leaves room to explore while random play still succeeds in
             1-2% of episodes.

@@ -2,8 +2,8 @@
 
 A point gripper moves in the arena ``[-1, 1]^2``. It must pick up a point object
 (close the gripper within the grasp radius of it), carry it to a goal and come
-to rest there. It is a three-stage task in the sense of DrS (DRS_SPEC §1,
-§7, "Pick-and-place"): the designed indicators are ``is_grasped`` and
+to rest there. It is a three-stage task in the sense of DrS (docs/method.md §1,
+§7, "pick-and-place"): the designed indicators are ``is_grasped`` and
 ``is_placed`` (object within :data:`PLACE_THRESHOLD` of the goal), the last
 stage is ``success`` (placed and the gripper nearly still).
 
@@ -52,7 +52,7 @@ index  name                range       meaning
 (12 values). The variant's physical parameters (grasp radius, mass, inertia) are
 deliberately *not* observed: a learned reward trained on one variant would see
 them as constant inputs and would have to extrapolate on a new value (the
-failure mode of the prototype's absolute goal coordinates, FINDINGS.md); the
+failure mode of the prototype's absolute goal coordinates, docs/findings.md §2); the
 policy can read their effects from the velocity and the ``grasped`` flag.
 
 Variants (:data:`VARIANTS`) differ only in physical parameters, never in the

@@ -1,4 +1,4 @@
-"""The open-cabinet-door task family on ManiSkill3 (DRS_SPEC §7): a mobile robot opens a door.
+"""The open-cabinet-door task family on ManiSkill3 (docs/method.md §7): a mobile robot opens a door.
 
 The family's reward design, on one screen:
 

@@ -1,4 +1,4 @@
-"""The pick-and-place task family on ManiSkill3 (DRS_SPEC §7): one object, one goal.
+"""The pick-and-place task family on ManiSkill3 (docs/method.md §7): one object, one goal.
 
 The family's whole reward design, on one screen (what a user writes for DrS):
 

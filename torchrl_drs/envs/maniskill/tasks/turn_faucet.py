@@ -1,4 +1,4 @@
-"""The turn-faucet task family on ManiSkill3 (DRS_SPEC §7): turn a faucet's handle.
+"""The turn-faucet task family on ManiSkill3 (docs/method.md §7): turn a faucet's handle.
 
 The family's reward design, on one screen:
 
