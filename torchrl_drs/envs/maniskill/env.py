@@ -18,8 +18,7 @@ trajectory by its final state, so :class:`ManiSkillEnv` drives ManiSkill itself:
 - GPU simulation (``physx_cuda``): one ManiSkill env with ``num_envs`` parallel
   scenes; tensors stay on its device. CPU simulation (``physx_cpu``): ManiSkill
   allows one scene per env, so ``num_envs`` CPU envs are stepped in turn in this
-  process (measured faster than worker processes on 2 cores: see
-  :class:`ManiSkillEnv`).
+  process (faster than worker processes on a small machine: ``benchmarks/README.md``).
 """
 
 from __future__ import annotations
@@ -285,17 +284,10 @@ class ManiSkillEnv(EnvBase):
     says otherwise. CPU simulation (``physx_cpu``): ManiSkill allows one scene per env,
     so ``num_envs`` independent CPU envs are stepped in turn, in this process (a Python
     loop over envs is unavoidable there). ``sim_backend="auto"`` picks the GPU when
-    ``num_envs > 1`` and CUDA is available, else the CPU. Serial is the only CPU mode
-    because it is the faster one here: on this project's machine (2 vCPUs, PickCube-v1,
-    state obs, 2 envs, ``benchmarks/bench_maniskill_env.py --workers``, 5 runs) the
-    in-process serial env made 360-520 env-steps/s and ``torchrl.envs.ParallelEnv``
-    of 2 worker processes (each a ``ManiSkillEnv(num_envs=1)``) 0.37-0.72x of that in
-    the same runs. On a machine with many cores, wrap such factories in
-    ``ParallelEnv`` yourself. Against raw ManiSkill stepping the same episodes by hand,
-    the adapter (driven by ``step_and_maybe_reset``) kept 0.90-0.99 of the
-    throughput with 2 envs and 0.93-1.0 with 8 (CPU time, across runs on a shared,
-    noisy machine): its cost is fixed per batched step, ~0.1 ms measured in isolation
-    (about half of it torchrl's own ``step`` / ``step_mdp``), ~3% of a 2-env step.
+    ``num_envs > 1`` and CUDA is available, else the CPU. In-process stepping is the
+    only CPU mode; for worker processes, wrap ``ManiSkillEnv(num_envs=1)`` factories in
+    :class:`~torchrl.envs.ParallelEnv` yourself. Measured throughput, against raw
+    ManiSkill and against worker processes: ``benchmarks/README.md``.
 
     **Seeding.** ``seed`` (or :meth:`set_seed`) makes episodes reproducible. Env ``i``
     of the batch has its own seed stream: its first episode after seeding uses
@@ -307,10 +299,10 @@ class ManiSkillEnv(EnvBase):
     ``seed=None`` draws the seed from torch's global generator.
 
     **Video.** ``record_video=<folder>`` renders env 0 after every reset and step
-    (ManiSkill's ``render_rgb_array``, software Vulkan on a CPU machine: tens of ms per
-    frame) and writes one ``episode_NNNN.mp4`` (or ``.gif``) per finished episode;
-    :meth:`close` writes an unfinished one. Meant for evaluation envs. The camera is
-    the task's human-render camera (set its size with
+    (ManiSkill's ``render_rgb_array``; on a machine without a GPU this is software
+    Vulkan and slow, see ``docs/platform.md``) and writes one ``episode_NNNN.mp4`` (or
+    ``.gif``) per finished episode; :meth:`close` writes an unfinished one. Meant for
+    evaluation envs. The camera is the task's human-render camera (set its size with
     ``human_render_camera_configs=dict(width=..., height=...)``).
 
     Args:

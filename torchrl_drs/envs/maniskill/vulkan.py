@@ -184,11 +184,11 @@ def _probe(timeout: float) -> str | None:
 def check_vulkan(timeout: float = 60.0) -> None:
     """Raises a clear error when SAPIEN cannot create a Vulkan device here.
 
-    The check runs SAPIEN in a subprocess with this process's environment (about
-    0.3 s with lavapipe), so a failing or crashing driver cannot take this process
-    down, and does not spoil it: SAPIEN never retries a failed device creation. The
-    result is cached per process for each value of the Vulkan-related environment
-    variables. Call :func:`ensure_vulkan_icd` first.
+    The check runs SAPIEN in a subprocess with this process's environment, so a
+    failing or crashing driver cannot take this process down, and does not spoil it:
+    SAPIEN never retries a failed device creation. The result is cached per process
+    for each value of the Vulkan-related environment variables (its cost:
+    ``docs/platform.md``). Call :func:`ensure_vulkan_icd` first.
 
     Args:
         timeout (float): seconds the check may take. Defaults to ``60.0``.

@@ -75,13 +75,11 @@ seed 0):
 - uniform random actions: grasped in 2.3 % (train) / 1.3 % (test) of the episodes,
   placed in 0 / 0 episodes, success in 0 / 0;
 - :func:`scripted_action`: success in 100.0 % (train, 20000 / 20000) / 99.99 %
-  (test, 19998 / 20000) of the episodes, in 41 / 52 steps on average;
-- speed of ``env.step`` (no transform, one thread, a shared 2-core machine):
-  about 0.07-0.1 M env steps/s at 16 envs (~110 us per step, mostly per-op
-  overhead), 4 M at 1024 envs and 9 M at 4096 envs.
+  (test, 19998 / 20000) of the episodes, in 41 / 52 steps on average.
 
 Everything is a tensor of shape ``[num_envs, ...]`` on the env's device; one step
-is a few dozen vectorised torch ops, with no Python loop over envs.
+is a few dozen vectorised torch ops, with no Python loop over envs (measured
+``env.step`` throughput: ``benchmarks/README.md``).
 """
 
 from __future__ import annotations
