@@ -263,6 +263,11 @@ _REF_KEY = re.compile(r"^nets\.(\d+)\.(0\.weight|0\.bias|2\.weight|2\.bias)$")
 def import_reference_checkpoint(path: str | os.PathLike, n_stages: int) -> StageDiscriminator:
     """Reads a learned-reward checkpoint of the reference DrS implementation.
 
+    These are the ``.pt`` files released with the reference implementation (MIT,
+    ManiSkill2): ``PickAndPlace.pt``, ``TurnFaucet.pt`` and ``OpenCabinetDoor.pt``,
+    with ``K`` = 3, 2 and 3. Their observation layouts are ManiSkill2's, so they serve
+    to check formats and the reward arithmetic, not to reward ManiSkill3 envs.
+
     The format is ``{"discriminator": state_dict}`` with ``nets.{k}.0.weight``
     ``[32, obs_dim]``, ``nets.{k}.0.bias``, ``nets.{k}.2.weight`` ``[1, 32]`` and
     ``nets.{k}.2.bias`` for ``k`` in ``0..K-1`` (tensors may be saved on CUDA;

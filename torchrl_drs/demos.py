@@ -79,6 +79,11 @@ def _reject_object_arrays(obj: Any) -> None:
 def load_reference_demos(path: str | os.PathLike) -> TensorDict:
     """Loads the reference DrS demo file (a pickled list of ``{"observations": [T+1 arrays]}``).
 
+    These are the demo files released with the reference implementation
+    (``PickAndPlace_100.pkl``, ``TurnFaucet_100.pkl``, ``OpenCabinetDoor_200.pkl``;
+    ManiSkill2 observation layouts, the designed stage indicators in the last
+    dimensions).
+
     The file is read through a restricted unpickler (:func:`restricted_load`):
     anything but numpy arrays raises :class:`UnsafePickleError` before any of it
     runs.
