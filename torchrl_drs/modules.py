@@ -43,7 +43,7 @@ class StageDiscriminator(nn.Module):
 
     Head ``k`` scores how much a next state looks like "success for stage k"
     (it belongs to a trajectory that went beyond stage ``k``) rather than
-    "failure for stage k" (DRS_SPEC §3). Each head has its own parameters, so an
+    "failure for stage k" (docs/method.md §3). Each head has its own parameters, so an
     optimiser over ``disc.parameters()`` (``torch.optim.Adam`` included) keeps
     per-head step counts and moments, and a head left out of a step (done, or no data
     yet) gets no gradient and is not moved. The forward stacks the heads and evaluates
@@ -56,7 +56,7 @@ class StageDiscriminator(nn.Module):
 
     - ``trained``: the head has taken at least one optimiser step (:meth:`mark_trained`);
       the DrS reward uses ``tanh(D_k)`` only for trained heads.
-    - ``done``: the head has stopped training (head early stop, DRS_SPEC §3);
+    - ``done``: the head has stopped training (head early stop, docs/method.md §3);
       :class:`~torchrl_drs.DiscriminatorLoss` skips it.
 
     Args:

@@ -17,4 +17,14 @@ footer: |
   Results: outputs/reuse/<task>/<reward>/seed<seed>/<time>/ (config.yaml, metrics.csv,
   checkpoints/); sweeps under multirun/. A killed run continues with the same
   hydra.run.dir and resume=true. Show the composed config with --cfg job.
-template: ${hydra:help.template}
+template: |
+  ${hydra.help.header}
+  Config groups (pick one with group=option):
+    task     the task family and split (env, stage indicators, horizon)
+    algo     the agent: sac (the paper's, GPU-sized), sac_cpu (CPU-sized), dqn
+    reward   drs, sum_tanh, one_stage (learned); dense, sparse, semi_sparse, stage_offset
+    objects  pick_place object set: generated (offline), ycb, egad
+    logger   csv (always written), wandb, tensorboard
+
+  $APP_CONFIG_GROUPS
+  ${hydra.help.footer}
