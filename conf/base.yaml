@@ -1,6 +1,6 @@
 # Shared by conf/learn.yaml and conf/reuse.yaml (the two phases differ by config only).
 seed: 0
-device: cpu            # cpu | cuda (also the ManiSkill sim device)
+device: cpu            # cpu | cuda: torch and the ManiSkill simulation (unless task.env.sim_backend says otherwise)
 threads: 1             # torch / OMP threads (docs/platform.md: 1 is fastest under load on 2 cores)
 total_steps: ???       # env steps, all envs together
 log_every: 10000       # env steps per logging window (head early stop is judged per window)

@@ -307,8 +307,9 @@ class ManiSkillEnv(EnvBase):
     ``num_envs`` parallel scenes; outputs stay on its CUDA device unless ``device``
     says otherwise. CPU simulation (``physx_cpu``): ManiSkill allows one scene per env,
     so ``num_envs`` independent CPU envs are stepped in turn, in this process (a Python
-    loop over envs is unavoidable there). ``sim_backend="auto"`` picks the GPU when
-    ``num_envs > 1`` and CUDA is available, else the CPU. In-process stepping is the
+    loop over envs is unavoidable there). ``sim_backend="auto"`` follows ``device``
+    (``cuda`` -> ``physx_cuda``, ``cpu`` -> ``physx_cpu``); with ``device=None`` it picks
+    the GPU when ``num_envs > 1`` and CUDA is available, else the CPU. In-process stepping is the
     only CPU mode; for worker processes, wrap ``ManiSkillEnv(num_envs=1)`` factories in
     :class:`~torchrl.envs.ParallelEnv` yourself. Measured throughput, against raw
     ManiSkill and against worker processes: ``benchmarks/README.md``.
@@ -318,9 +319,11 @@ class ManiSkillEnv(EnvBase):
     ManiSkill seed ``seed + i`` (the same episode as ``gym.make(env_id).reset(seed=
     seed + i)`` on the CPU), its later episodes seeds drawn from
     ``numpy.random.default_rng([seed, i])``. :attr:`episode_seeds` tells the seed of
-    each env's current episode. On the GPU, ManiSkill draws a batched reset's initial
-    states from one torch stream seeded by the first reset env's seed.
-    ``seed=None`` draws the seed from torch's global generator.
+    each env's current episode. On the GPU, a partial reset (some scenes only) draws
+    every reset scene's initial state from one torch stream seeded by the first reset
+    env's seed: that env's entry is that seed, the others' are ``-1`` (no single
+    ManiSkill seed reproduces them). ``seed=None`` draws the seed from torch's global
+    generator.
 
     **Video.** ``record_video=<folder>`` renders env 0 after every reset and step
     (ManiSkill's ``render_rgb_array``; on a machine without a GPU this is software
@@ -340,8 +343,8 @@ class ManiSkillEnv(EnvBase):
             default.
         obs_mode (str): ManiSkill observation mode. Defaults to ``"state"``.
         reward_mode (str): one of :data:`REWARD_MODES`. Defaults to ``"sparse"``.
-        device (torch.device, optional): the device of the outputs; defaults to the
-            simulation's device.
+        device (torch.device, optional): the device of the outputs, and of the
+            simulation when ``sim_backend="auto"``; defaults to the simulation's device.
         seed (int, optional): seed of the episode streams (see above).
         record_video (str or PathLike, optional): folder for env 0's episode videos.
         video_format (str): ``"mp4"`` or ``"gif"``. Defaults to ``"mp4"``.
@@ -611,8 +614,9 @@ class ManiSkillEnv(EnvBase):
     def episode_seeds(self) -> torch.Tensor:
         """The ManiSkill seed of each env's current episode (int64 ``[num_envs]``).
 
-        ``-1`` before the first reset. ``gym.make(env_id, ...).reset(seed=s)`` of a CPU
-        env with the same kwargs starts the same episode. See the class Examples.
+        ``-1`` before the first reset, and for the envs of a GPU partial reset after its
+        first (see the class docs). ``gym.make(env_id, ...).reset(seed=s)`` of a CPU env
+        with the same kwargs starts the same episode. See the class Examples.
         """
         return self._episode_seeds.clone()
 
@@ -728,6 +732,9 @@ class ManiSkillEnv(EnvBase):
                 # whole batch's seed arrays); its unseeded partial reset draws the initial
                 # states from torch's global generator, so seed that, in a fork.
                 obs, info = self._partial_reset(sub, local, seeds[0])
+                # one seed drove the whole partial reset: the other envs' episodes have no
+                # ManiSkill seed of their own (their streams still advance, to stay aligned)
+                seeds = [seeds[0]] + [-1] * (len(seeds) - 1)
             self._episode_seeds[idx] = torch.tensor(seeds, dtype=torch.int64)
             sub.last = self._state_of(obs, info, self._state_keys)
             if sub.start == 0 and bool(local[0]) and self._video is not None:
