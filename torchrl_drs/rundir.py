@@ -1,0 +1,210 @@
+"""A run directory's integrity: one process at a time, and checkpoints verified before a resume.
+
+torchrl's :class:`~torchrl.checkpoint.RunCheckpointer` publishes each checkpoint
+atomically (a staging folder renamed into place), but nothing records what it wrote:
+a file truncated or corrupted afterwards (a full disk, a copy cut short, a bad
+block) restores silently as zeros. :func:`write_manifest` records every file's size
+and CRC-32 beside the checkpoint (atomically, right after it is published);
+:func:`find_intact_checkpoint` verifies them, newest first, skipping a damaged or
+unrecorded checkpoint with a warning that names the file. A checkpoint killed
+between its publication and its manifest counts as unrecorded, so a resume never
+trains on a state that was not fully written.
+
+:class:`RunDirLock` is an advisory ``flock`` on ``<run dir>/.lock`` held for a
+run's life: the OS releases it when the process dies (SIGKILL included), so it
+never goes stale, and a second process gets a clear error naming the first's PID.
+
+Examples:
+    >>> import tempfile, pathlib
+    >>> ckpt = pathlib.Path(tempfile.mkdtemp()) / "checkpoint-000000000010"
+    >>> ckpt.mkdir(); _ = (ckpt / "state.pt").write_bytes(b"weights")
+    >>> _ = write_manifest(ckpt)
+    >>> verify_checkpoint(ckpt)
+    []
+    >>> _ = (ckpt / "state.pt").write_bytes(b"weightz")
+    >>> verify_checkpoint(ckpt)
+    ['state.pt: CRC-32 ... (manifest ...)']
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import warnings
+import zlib
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "MANIFEST",
+    "RunDirLock",
+    "RunDirLockedError",
+    "find_intact_checkpoint",
+    "verify_checkpoint",
+    "write_manifest",
+]
+
+#: The manifest's file name inside a checkpoint folder.
+MANIFEST = "drs_manifest.json"
+_CHUNK = 1 << 20
+
+
+class RunDirLockedError(RuntimeError):
+    """Another live process holds the run directory."""
+
+
+def _crc32(path: Path) -> int:
+    crc = 0
+    with path.open("rb") as f:
+        while chunk := f.read(_CHUNK):
+            crc = zlib.crc32(chunk, crc)
+    return crc
+
+
+def _files(folder: Path) -> list[Path]:
+    return sorted(p for p in folder.rglob("*") if p.is_file() and p.name != MANIFEST)
+
+
+def write_manifest(checkpoint: str | os.PathLike) -> Path:
+    """Records the size and CRC-32 of every file of ``checkpoint`` in :data:`MANIFEST` (atomic).
+
+    Examples:
+        >>> import tempfile, pathlib, json
+        >>> d = pathlib.Path(tempfile.mkdtemp()); _ = (d / "a").write_bytes(b"x")
+        >>> json.loads(write_manifest(d).read_text())["files"]["a"]["size"]
+        1
+    """
+    folder = Path(checkpoint)
+    files = {
+        p.relative_to(folder).as_posix(): {"size": p.stat().st_size, "crc32": _crc32(p)}
+        for p in _files(folder)
+    }
+    out = folder / MANIFEST
+    tmp = out.with_suffix(".json.tmp")
+    with tmp.open("w") as f:
+        json.dump({"format": 1, "files": files}, f, indent=1, sort_keys=True)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, out)
+    return out
+
+
+def verify_checkpoint(checkpoint: str | os.PathLike) -> list[str]:
+    """What is wrong with ``checkpoint`` against its manifest (``[]``: intact).
+
+    A missing manifest, a missing or extra file, a size or a CRC-32 that differs.
+    """
+    folder = Path(checkpoint)
+    try:
+        recorded: dict[str, Any] = json.loads((folder / MANIFEST).read_text())["files"]
+    except (OSError, ValueError, KeyError) as err:
+        return [
+            f"{MANIFEST}: missing or unreadable ({type(err).__name__}); not known to be complete"
+        ]
+    problems = []
+    present = {p.relative_to(folder).as_posix(): p for p in _files(folder)}
+    for name, rec in recorded.items():
+        path = present.get(name)
+        if path is None:
+            problems.append(f"{name}: missing")
+            continue
+        size = path.stat().st_size
+        if size != rec["size"]:
+            problems.append(f"{name}: {size} bytes (manifest {rec['size']})")
+        elif (crc := _crc32(path)) != rec["crc32"]:
+            problems.append(f"{name}: CRC-32 {crc:#010x} (manifest {rec['crc32']:#010x})")
+    problems += [f"{name}: not in the manifest" for name in sorted(set(present) - set(recorded))]
+    return problems
+
+
+def find_intact_checkpoint(
+    directory: str | os.PathLike, prefix: str = "checkpoint-"
+) -> Path | None:
+    """The newest checkpoint of ``directory`` that verifies; damaged ones are warned about.
+
+    Returns ``None`` when ``directory`` holds no checkpoint; raises ``RuntimeError`` when
+    it holds some and none is intact.
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> d = pathlib.Path(tempfile.mkdtemp())
+        >>> for step in (10, 20):
+        ...     c = d / f"checkpoint-{step:012d}"; c.mkdir(); _ = (c / "s").write_bytes(b"ok")
+        ...     _ = write_manifest(c)
+        >>> _ = (d / "checkpoint-000000000020" / "s").write_bytes(b"")  # truncated
+        >>> import warnings
+        >>> with warnings.catch_warnings(record=True) as w:
+        ...     warnings.simplefilter("always")
+        ...     find_intact_checkpoint(d).name, len(w)
+        ('checkpoint-000000000010', 1)
+    """
+    folder = Path(directory)
+    candidates = sorted(
+        (p for p in folder.glob(f"{prefix}*") if p.is_dir()), key=lambda p: p.name, reverse=True
+    )
+    if not candidates:
+        return None
+    for path in candidates:
+        problems = verify_checkpoint(path)
+        if not problems:
+            return path
+        warnings.warn(
+            f"checkpoint {path} is damaged or incomplete, skipped: {'; '.join(problems[:3])}"
+            + (f" (+{len(problems) - 3} more)" if len(problems) > 3 else ""),
+            RuntimeWarning,
+            stacklevel=2,
+        )
+    raise RuntimeError(
+        f"no intact checkpoint in {folder} ({len(candidates)} checked, all damaged or "
+        "incomplete; see the warnings above). Fix: restore the run directory from a backup, "
+        "or start over with resume=false (or another hydra.run.dir)."
+    )
+
+
+class RunDirLock:
+    """Holds ``<run_dir>/.lock`` (``flock``) while a run writes ``run_dir``.
+
+    Examples:
+        >>> import tempfile
+        >>> d = tempfile.mkdtemp()
+        >>> with RunDirLock(d):
+        ...     RunDirLock(d).acquire()
+        Traceback (most recent call last):
+        ...
+        torchrl_drs.rundir.RunDirLockedError: run directory ... is in use by process ...
+    """
+
+    def __init__(self, run_dir: str | os.PathLike) -> None:
+        self.path = Path(run_dir) / ".lock"
+        self._fd: int | None = None
+
+    def acquire(self) -> RunDirLock:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "unknown"
+            os.close(fd)
+            raise RunDirLockedError(
+                f"run directory {self.path.parent} is in use by process {holder} (it holds "
+                f"{self.path}). Two processes must not write one run. Fix: wait for it or stop "
+                "it (a killed process releases the lock), or use another hydra.run.dir."
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = None
+
+    def __enter__(self) -> RunDirLock:
+        return self.acquire()
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
