@@ -31,6 +31,7 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+import pickle
 import warnings
 import zlib
 from pathlib import Path
@@ -40,7 +41,9 @@ __all__ = [
     "MANIFEST",
     "RunDirLock",
     "RunDirLockedError",
+    "UnsafeCheckpointError",
     "find_intact_checkpoint",
+    "refuse_unsafe_pickles",
     "verify_checkpoint",
     "write_manifest",
 ]
@@ -52,6 +55,47 @@ _CHUNK = 1 << 20
 
 class RunDirLockedError(RuntimeError):
     """Another live process holds the run directory."""
+
+
+class UnsafeCheckpointError(pickle.UnpicklingError):
+    """A checkpoint's pickle would import code when torchrl restores it."""
+
+
+class _NoGlobalsUnpickler(pickle.Unpickler):
+    def find_class(self, module: str, name: str) -> Any:
+        raise UnsafeCheckpointError(f"it references {module}.{name}")
+
+
+def refuse_unsafe_pickles(checkpoint: str | os.PathLike) -> None:
+    """Refuses a checkpoint whose pickle files would import anything when unpickled.
+
+    torchrl's replay buffer restores ``prefetch.pkl`` with plain :func:`pickle.load`,
+    which runs whatever a crafted file names (a run directory copied from someone
+    else). Ours hold only dicts, tuples and numbers: every ``*.pkl`` is unpickled here
+    first with no global allowed; other tensors and states load with
+    ``torch.load(weights_only=True)`` or from JSON and memory maps.
+
+    Examples:
+        >>> import tempfile, pathlib, pickle, os
+        >>> d = pathlib.Path(tempfile.mkdtemp())
+        >>> _ = (d / "prefetch.pkl").write_bytes(pickle.dumps({"queue": ()}))
+        >>> refuse_unsafe_pickles(d)
+        >>> _ = (d / "prefetch.pkl").write_bytes(pickle.dumps(os.system))
+        >>> refuse_unsafe_pickles(d)
+        Traceback (most recent call last):
+        ...
+        torchrl_drs.rundir.UnsafeCheckpointError: .../prefetch.pkl would run code when restored (it references posix.system) ...
+    """
+    for path in sorted(Path(checkpoint).rglob("*.pkl")):
+        try:
+            with path.open("rb") as f:
+                _NoGlobalsUnpickler(f).load()
+        except UnsafeCheckpointError as err:
+            raise UnsafeCheckpointError(
+                f"{path} would run code when restored ({err}); this run directory's "
+                "checkpoints were not written by torchrl-drs as they are. Fix: resume only "
+                "run directories you trust, or start over with resume=false."
+            ) from None
 
 
 def _crc32(path: Path) -> int:
