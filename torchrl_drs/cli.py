@@ -88,3 +88,70 @@ def demos(argv: list[str] | None = None) -> None:
         )
     except ValueError as err:
         parser.error(str(err))
+
+
+def inspect_reward(argv: list[str] | None = None) -> None:
+    """``drs-inspect REWARD.pt --task TASK``: the learned reward along demos and policy episodes.
+
+    Rebuilds the artifact's family env from a task config (``conf/task/<TASK>.yaml``;
+    further Hydra overrides after the options, e.g. ``task.env.objects=ycb``), runs the
+    reward over the demos (``--demos``) and over ``--episodes`` episodes of a policy
+    (``--policy``: ``random``, uniform random actions), and writes ``reward.png`` (the
+    reward per step, coloured by stage, the stage bands behind) and ``inspect.md`` (per
+    head: saturated states, logits, whether the reward rises along the demos) into
+    ``--out`` (default ``inspect/`` beside the artifact). A head whose reward term is at
+    its floor on more than 90 % of the policy's states gets a ``WARNING`` line. A task
+    of another family or observation layout is refused (exit status 2).
+
+    Examples:
+        >>> inspect_reward(["outputs/learn/.../reward.pt", "--task", "point_pick_place_train",
+        ...                 "--demos", "demos.pt"])  # doctest: +SKIP
+    """
+    from hydra.errors import HydraException
+
+    from torchrl_drs.checkpoint import RewardCompatibilityError
+    from torchrl_drs.inspection import POLICIES, inspect_artifact
+    from torchrl_drs.trainer import ConfigError
+
+    parser = argparse.ArgumentParser(
+        prog="drs-inspect", description=inspect_reward.__doc__.splitlines()[0]
+    )
+    parser.add_argument("reward", help="a reward artifact (reward.pt)")
+    parser.add_argument(
+        "--task", required=True, help="a task config of its family, e.g. point_pick_place_train"
+    )
+    parser.add_argument("--demos", default=None, help="demos (.pt, ManiSkill .h5, reference .pkl)")
+    parser.add_argument("--episodes", type=int, default=16, help="policy episodes (default 16)")
+    parser.add_argument(
+        "--policy", default="random", choices=sorted(POLICIES), help="default: random"
+    )
+    parser.add_argument(
+        "--out", default=None, help="output folder (default: <artifact dir>/inspect)"
+    )
+    parser.add_argument(
+        "--num-envs", type=int, default=None, help="envs side by side (default min(episodes, 16))"
+    )
+    parser.add_argument(
+        "--first-states",
+        type=int,
+        default=128,
+        help="policy first states compared with the demos' (separability; default 128)",
+    )
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("overrides", nargs="*", help="Hydra overrides of the task config")
+    args = parser.parse_args(argv)
+    try:
+        inspect_artifact(
+            args.reward,
+            args.task,
+            demos=args.demos,
+            episodes=args.episodes,
+            policy=args.policy,
+            out=args.out,
+            overrides=args.overrides,
+            num_envs=args.num_envs,
+            first_states=args.first_states,
+            seed=args.seed,
+        )
+    except (RewardCompatibilityError, ConfigError, HydraException, OSError, ValueError) as err:
+        parser.exit(2, f"drs-inspect: error: {err}\n")

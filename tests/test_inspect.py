@@ -1,0 +1,118 @@
+"""``drs-inspect`` end to end on the point pick-and-place family (tiny budgets)."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from torchrl_drs import RewardCompatibilityError, StageDiscriminator, load_reward, save_reward
+from torchrl_drs.cli import demos as demos_cmd
+from torchrl_drs.cli import inspect_reward
+from torchrl_drs.inspection import inspect_artifact
+
+TASK = "point_pick_place_train"
+META = {"indicator_names": ["grasped", "placed"], "task_family": "point_pick_place"}
+
+
+@pytest.fixture(scope="module")
+def demo_file(tmp_path_factory):
+    path = tmp_path_factory.mktemp("demos") / "demos.pt"
+    demos_cmd(["point_pick_place", "--num", "20", "--out", str(path)])
+    return path
+
+
+@pytest.fixture(scope="module")
+def learned(tmp_path_factory, demo_file):
+    """A reward from a tiny drs-learn run (25-step episodes: the heads get to train)."""
+    from hydra import compose, initialize_config_module
+
+    from torchrl_drs.trainer import train
+
+    run = tmp_path_factory.mktemp("learn")
+    with initialize_config_module("torchrl_drs.conf", version_base=None):
+        cfg = compose(
+            "learn",
+            overrides=[
+                f"task={TASK}",
+                "algo=sac_cpu",
+                "total_steps=4096",
+                "algo.learning_starts=1024",
+                "log_every=2048",
+                "eval.episodes=0",
+                "checkpoint.every=4096",
+                f"demos={demo_file}",
+                "progress=false",
+                "task.env.max_steps=25",
+            ],
+        )
+    train(cfg, run)
+    return run / "reward.pt"
+
+
+def _artifact(path, bias2: float | None = None, obs_dim: int = 12, **meta) -> str:
+    torch.manual_seed(0)
+    disc = StageDiscriminator(obs_dim, 3)
+    if bias2 is not None:
+        state = disc.state_dict()
+        state["bias2"][0] = bias2
+        disc.load_state_dict(state)
+    save_reward(path, disc.mark_all_trained(), **{**META, **meta})
+    return str(path)
+
+
+def _table_rows(md: str) -> list[str]:
+    lines = [line for line in md.splitlines() if line.startswith("| ")]
+    return lines[1:]  # below the header (the |---| line does not start with "| ")
+
+
+def test_drs_inspect_on_a_learned_reward(learned, demo_file, capsys):
+    disc, meta = load_reward(learned)
+    assert meta["task_family"] == "point_pick_place" and disc.trained.any()
+    inspect_reward(
+        [str(learned), "--task", TASK, "--demos", str(demo_file), "--episodes", "4"]
+        + ["--first-states", "32"]
+    )
+    printed = capsys.readouterr().out
+    out = learned.parent / "inspect"  # the default: beside the artifact
+    assert (out / "reward.png").stat().st_size > 5000
+    md = (out / "inspect.md").read_text()
+    rows = _table_rows(md)
+    assert len(rows) == 3  # K heads
+    assert [r.split(" | ")[1] for r in rows] == ["grasped", "placed", "success"]
+    assert "Reward rises along the demos" in md and "First-state separability" in md
+    assert "| head | towards |" in printed
+
+
+def test_warning_for_a_saturated_head_and_none_for_a_fresh_one(tmp_path, demo_file, capsys):
+    saturated = _artifact(tmp_path / "sat" / "reward.pt", bias2=-50.0)
+    report = inspect_artifact(saturated, TASK, episodes=4, out=tmp_path / "sat_out")
+    printed = capsys.readouterr().out
+    assert report.saturation_policy[0] == 1.0
+    warning = [line for line in printed.splitlines() if line.startswith("WARNING: head 0 ")]
+    assert len(warning) == 1, printed
+    assert "at its floor on 100% of the random policy's states" in warning[0]
+    assert "gives no gradient there (flat at -2.111)" in warning[0]
+    assert warning[0] in (tmp_path / "sat_out" / "inspect.md").read_text()
+    assert (tmp_path / "sat_out" / "reward.png").is_file()
+
+    fresh = _artifact(tmp_path / "fresh" / "reward.pt")  # marked trained, logits near 0
+    report = inspect_artifact(fresh, TASK, demos=demo_file, episodes=4, first_states=8)
+    printed = capsys.readouterr().out
+    assert "WARNING: head" not in printed and not any("head" in w for w in report.warnings)
+    assert report.saturation_policy[0] == 0.0 and report.saturation_demos.nan_to_num().max() == 0.0
+    assert len(_table_rows(report.markdown.read_text())) == 3
+    assert report.separability_rows == (20, 8)
+
+
+def test_a_task_of_another_layout_or_family_is_refused(tmp_path, capsys):
+    wrong_dim = _artifact(tmp_path / "a.pt", obs_dim=7)
+    with pytest.raises(RewardCompatibilityError, match="Observation size mismatch"):
+        inspect_artifact(wrong_dim, TASK, episodes=2, out=tmp_path / "o")
+    with pytest.raises(SystemExit) as err:
+        inspect_reward([wrong_dim, "--task", TASK, "--episodes", "2"])
+    assert err.value.code == 2
+    assert "the reward was trained on 7 features, the env gives 12" in capsys.readouterr().err
+    other = _artifact(tmp_path / "b.pt", task_family="navigation")
+    with pytest.raises(RewardCompatibilityError, match="navigation_test, navigation_train"):
+        inspect_artifact(other, TASK, episodes=2, out=tmp_path / "o")
+    assert not (tmp_path / "o").exists()
