@@ -109,7 +109,7 @@ def inspect_reward(argv: list[str] | None = None) -> None:
     """
     from hydra.errors import HydraException
 
-    from torchrl_drs.checkpoint import RewardCompatibilityError
+    from torchrl_drs.artifact import RewardCompatibilityError
     from torchrl_drs.inspection import POLICIES, inspect_artifact
     from torchrl_drs.trainer import ConfigError
 

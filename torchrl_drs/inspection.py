@@ -35,7 +35,7 @@ import torch
 from tensordict import TensorDictBase
 from torchrl.envs import EnvBase
 
-from torchrl_drs.checkpoint import RewardCompatibilityError, check_compatible, load_reward
+from torchrl_drs.artifact import RewardCompatibilityError, check_compatible, load_reward
 from torchrl_drs.diagnostics import (
     episodes_padded,
     first_row_separability,
