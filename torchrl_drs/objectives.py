@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import torch
 import torch.nn.functional as F
@@ -12,7 +13,10 @@ from torchrl.objectives import LossModule
 
 from torchrl_drs.modules import StageDiscriminator
 
-__all__ = ["DiscriminatorLoss"]
+if TYPE_CHECKING:
+    from torchrl_drs.buffers import StageBuffers
+
+__all__ = ["DiscriminatorLoss", "discriminator_step"]
 
 
 class DiscriminatorLoss(LossModule):
@@ -127,3 +131,35 @@ class DiscriminatorLoss(LossModule):
             },
             batch_size=[],
         )
+
+
+def discriminator_step(
+    loss: DiscriminatorLoss,
+    optimizer: torch.optim.Optimizer,
+    buffers: StageBuffers,
+    batch_size: int,
+) -> TensorDictBase | None:
+    """One discriminator step for every head still training (DRS_SPEC §3); ``None`` if there is none.
+
+    Raises :class:`FloatingPointError` before stepping when the loss is not finite.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl_drs.buffers import StageBuffers
+        >>> disc = StageDiscriminator(2, 1)
+        >>> buffers = StageBuffers(1)
+        >>> _ = buffers.add_demos(TensorDict(next=TensorDict(observation=torch.ones(4, 2)), batch_size=[4]))
+        >>> discriminator_step(DiscriminatorLoss(disc), torch.optim.Adam(disc.parameters()), buffers, 8) is None
+        True
+    """
+    disc = loss.discriminator
+    if bool(disc.done.all()) or not bool(buffers.has_data().any()):
+        return None
+    out = loss(buffers.sample(batch_size))
+    if not torch.isfinite(out["loss_discriminator"]):
+        raise FloatingPointError("non-finite loss_discriminator")
+    optimizer.zero_grad(set_to_none=True)
+    out["loss_discriminator"].backward()
+    optimizer.step()
+    return out

@@ -1,0 +1,468 @@
+"""The parts of a run, each built from the composed config (the shape of torchrl's sota ``utils.py``).
+
+:func:`torchrl_drs.trainer.train` calls them top to bottom, in this order (the
+order in which they draw from torch's global RNG, so it is part of a seeded run):
+:func:`make_env`, :func:`make_reward`, :func:`~torchrl_drs.agents.make_agent`,
+:func:`make_replay_buffer`, :func:`make_reward_learning`, :func:`make_checkpointer`,
+:func:`restore_or_load_demos`, :func:`make_evaluation`, :func:`make_collector`.
+``recipes/quickstart.py`` wires the same builders by hand.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tensordict import TensorDictBase
+from torchrl.checkpoint import Checkpoint, GlobalRNGState, RunCheckpointer, resolve_checkpoint_path
+from torchrl.collectors import Collector
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.envs import EnvBase, TransformedEnv
+
+from torchrl_drs.agents import Agent
+from torchrl_drs.buffers import StageBuffers
+from torchrl_drs.checkpoint import check_compatible, load_reward, save_reward
+from torchrl_drs.config import LEARNED, config_error
+from torchrl_drs.early_stop import HeadEarlyStop
+from torchrl_drs.metrics import Evaluation
+from torchrl_drs.modules import StageDiscriminator
+from torchrl_drs.objectives import DiscriminatorLoss, discriminator_step
+from torchrl_drs.reward import StageRewardTransform
+from torchrl_drs.stages import StageIndicatorTransform
+
+__all__ = [
+    "RewardLearning",
+    "learns_reward",
+    "make_checkpointer",
+    "make_collector",
+    "make_env",
+    "make_evaluation",
+    "make_replay_buffer",
+    "make_reward",
+    "make_reward_learning",
+    "observation_dim",
+    "restore_or_load_demos",
+    "save_learned_reward",
+    "stage_names",
+    "updates_per_round",
+]
+
+
+# ----------------------------------------------------------------------------- env
+def _indicators(cfg: DictConfig) -> dict[str, Any]:
+    if cfg.reward.get("one_stage", False):
+        return {}
+    return dict(cfg.task.get("indicators") or {})
+
+
+def stage_names(cfg: DictConfig) -> list[str]:
+    """The task's stage names in order, ``"success"`` last (only ``"success"`` for ``reward.one_stage``).
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"task": {"indicators": {"grasped": "is_grasped"}},
+        ...     "reward": {"one_stage": False}})
+        >>> stage_names(cfg)
+        ['grasped', 'success']
+        >>> cfg.reward.one_stage = True
+        >>> stage_names(cfg)
+        ['success']
+    """
+    return [*_indicators(cfg), "success"]
+
+
+def learns_reward(cfg: DictConfig) -> bool:
+    """Whether the run trains a discriminator: ``phase=learn`` with a learned reward (:data:`LEARNED`).
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> learns_reward(OmegaConf.create({"phase": "learn", "reward": {"formulation": "drs"}}))
+        True
+        >>> learns_reward(OmegaConf.create({"phase": "learn", "reward": {"formulation": "stage_offset"}}))
+        False
+    """
+    return cfg.phase == "learn" and cfg.reward.get("formulation") in LEARNED
+
+
+def make_env(cfg: DictConfig, num_envs: int, seed: int) -> TransformedEnv:
+    """The task's env with its stage indicators appended (and the env reward mode of the reward).
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"task": {"env": {"_target_": "torchrl_drs.envs.ManiSkillEnv",
+        ...     "env_id": "PickCube-v1"}, "indicators": {"grasped": "is_grasped"}},
+        ...     "reward": {"env_reward_mode": "sparse"}})
+        >>> env = make_env(cfg, num_envs=1, seed=0)  # doctest: +SKIP
+    """
+    from hydra.utils import instantiate
+
+    kwargs: dict[str, Any] = {
+        "num_envs": num_envs,
+        "seed": seed,
+        "reward_mode": cfg.reward.env_reward_mode,
+    }
+    if cfg.get("device"):
+        kwargs["device"] = cfg.device
+    base = instantiate(cfg.task.env, **kwargs)
+    stages = StageIndicatorTransform(
+        _indicators(cfg), success_key=cfg.task.get("success_key", "success")
+    )
+    return TransformedEnv(base, stages)
+
+
+def observation_dim(env: EnvBase) -> int:
+    """Features of the env's ``"observation"`` (stage indicators included).
+
+    Examples:
+        >>> from torchrl_drs.envs.navigation import NavigationEnv
+        >>> observation_dim(NavigationEnv(2))
+        13
+    """
+    return int(env.observation_spec["observation"].shape[-1])
+
+
+# -------------------------------------------------------------------------- reward
+def make_reward(cfg: DictConfig, env: EnvBase, device: torch.device) -> StageDiscriminator | None:
+    """The discriminator behind the stage reward; ``None`` for the env's own reward.
+
+    In the reuse phase a learned reward (:data:`LEARNED`) is loaded from
+    ``reward.checkpoint``, checked against ``env`` (stage layout, observation size)
+    and frozen. Otherwise a fresh discriminator is built, for the fixed formulations
+    too (they read only its stage count).
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> from torchrl_drs.envs.navigation import NavigationEnv
+        >>> cfg = OmegaConf.create({"phase": "learn", "task": {"indicators": {}},
+        ...     "reward": {"formulation": "drs", "one_stage": False, "disc": {"hidden": 8}}})
+        >>> disc = make_reward(cfg, NavigationEnv(1), torch.device("cpu"))
+        >>> disc.n_stages, disc.trained.tolist()
+        (1, [False])
+    """
+    rcfg = cfg.reward
+    if rcfg.formulation is None:
+        return None
+    if cfg.phase == "reuse" and rcfg.formulation in LEARNED:
+        disc, meta = load_reward(rcfg.checkpoint, map_location=device)
+        check_compatible(meta, env)
+        disc.mark_all_trained()
+        disc.requires_grad_(False)
+        print(
+            f"[drs] reusing reward {rcfg.checkpoint} (task family {meta.get('task_family')!r}, K={meta['n_stages']}), frozen"
+        )
+        return disc
+    hidden = (rcfg.get("disc") or {}).get("hidden", 32)  # unused by fixed formulations
+    return StageDiscriminator(observation_dim(env), len(stage_names(cfg)), hidden=hidden).to(device)
+
+
+def save_learned_reward(
+    cfg: DictConfig, discriminator: StageDiscriminator, path: Path, steps: int | None = None
+) -> Path:
+    """Writes the reward artifact (``reward.pt``) of a learning run: weights and the task's stage layout.
+
+    Examples:
+        >>> path = save_learned_reward(cfg, disc, run_dir / "reward.pt", steps=800)  # doctest: +SKIP
+    """
+    return save_reward(
+        path,
+        discriminator,
+        observation_key="observation",
+        stage_key="stage",
+        formulation=cfg.reward.formulation,
+        indicator_names=stage_names(cfg)[:-1],
+        task_family=cfg.task.get("family"),
+        env_id=cfg.task.env.get("env_id"),
+        steps=steps,
+    )
+
+
+@dataclass
+class RewardLearning:
+    """What the learning phase adds to the loop: stage buffers, the discriminator's loss and optimiser, head early stop.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> disc = StageDiscriminator(3, 1)
+        >>> learning = RewardLearning(disc, StageBuffers(1), DiscriminatorLoss(disc),
+        ...     torch.optim.Adam(disc.parameters()), HeadEarlyStop(1, min_episodes=1), batch_size=4)
+        >>> batch = TensorDict(next=TensorDict(observation=torch.randn(2, 2, 3),
+        ...     stage=torch.tensor([[[0], [0]], [[0], [1]]]),
+        ...     done=torch.tensor([[[False], [True]], [[False], [True]]]), batch_size=[2, 2]),
+        ...     batch_size=[2, 2])
+        >>> learning.route(batch)  # the highest stage of each finished episode
+        tensor([0, 1])
+        >>> recorded = []
+        >>> _ = learning.step(lambda key, value: recorded.append(key))
+        >>> recorded
+        ['disc/accuracy_head0']
+        >>> learning.end_window()
+        {'disc/head0_done': 0.0, 'disc/buffer0': 2.0, 'disc/buffer1': 2.0}
+    """
+
+    discriminator: StageDiscriminator
+    buffers: StageBuffers
+    loss: DiscriminatorLoss
+    optimizer: torch.optim.Optimizer
+    early_stop: HeadEarlyStop
+    batch_size: int  # success and failure states per head per step
+
+    def route(self, batch: TensorDictBase) -> torch.Tensor:
+        """Routes the batch's finished episodes into the stage buffers and counts their stages for early stop."""
+        highest = self.buffers.extend(batch)
+        self.early_stop.update(highest)
+        return highest
+
+    def step(self, record: Callable[[str, float], None] | None = None) -> TensorDictBase | None:
+        """One :func:`~torchrl_drs.objectives.discriminator_step`; ``record`` gets each active head's accuracy."""
+        out = discriminator_step(self.loss, self.optimizer, self.buffers, self.batch_size)
+        for k in range(self.discriminator.n_stages) if out is not None and record else ():
+            if bool(out["active_heads"][k]):
+                record(f"disc/accuracy_head{k}", float(out["accuracy_per_head"][k]))
+        return out
+
+    def end_window(self) -> dict[str, float]:
+        """Judges head early stop on the window's episodes; returns the heads' states and buffer sizes."""
+        self.early_stop.end_window()
+        self.early_stop.apply(self.discriminator)
+        n = self.discriminator.n_stages
+        return {
+            **{f"disc/head{k}_done": float(self.discriminator.done[k]) for k in range(n)},
+            **{f"disc/buffer{j}": float(s) for j, s in enumerate(self.buffers.sizes)},
+        }
+
+    def checkpoint_components(self) -> dict[str, Any]:
+        """What a run checkpoint holds of the learning phase (names kept across versions: resume reads them)."""
+        return {
+            "discriminator": self.discriminator,
+            "disc_optimizer": self.optimizer,
+            "stage_buffers": self.buffers,
+            "early_stop": self.early_stop,
+        }
+
+
+def make_reward_learning(
+    cfg: DictConfig, discriminator: StageDiscriminator | None, device: torch.device
+) -> RewardLearning | None:
+    """Stage buffers, loss, fused Adam and head early stop from ``reward.disc``; ``None`` unless :func:`learns_reward`.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"phase": "learn", "reward": {"formulation": "drs", "disc": {
+        ...     "lr": 3e-4, "batch_size": 64, "threshold": 0.95, "min_episodes": 20, "capacity": 100}}})
+        >>> learning = make_reward_learning(cfg, StageDiscriminator(3, 2), torch.device("cpu"))
+        >>> learning.buffers.n_stages, learning.batch_size
+        (2, 64)
+    """
+    if discriminator is None or not learns_reward(cfg):
+        return None
+    dcfg = cfg.reward.disc
+    n_stages = discriminator.n_stages
+    return RewardLearning(
+        discriminator=discriminator,
+        buffers=StageBuffers(n_stages, capacity=dcfg.get("capacity"), device=device),
+        loss=DiscriminatorLoss(discriminator),
+        optimizer=torch.optim.Adam(discriminator.parameters(), lr=dcfg.lr, fused=True),
+        early_stop=HeadEarlyStop(
+            n_stages, threshold=dcfg.threshold, min_episodes=dcfg.min_episodes
+        ),
+        batch_size=int(dcfg.batch_size),
+    )
+
+
+# -------------------------------------------------------------------------- replay
+def replay_capacity(cfg: DictConfig, resume_path: Path | None = None) -> int:
+    """Rows of the replay buffer: ``algo.buffer_size``, or ``total_steps`` when null.
+
+    A resumed run keeps the capacity its checkpoint was saved with (the storage is
+    restored as saved), even when it extends ``total_steps``: beyond it the buffer
+    overwrites its oldest rows.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> replay_capacity(OmegaConf.create({"total_steps": 1000, "algo": {"buffer_size": None}}))
+        1000
+    """
+    size = int(cfg.algo.get("buffer_size") or cfg.total_steps)
+    if resume_path is None:
+        return size
+    saved = Checkpoint.read_component(resolve_checkpoint_path(resume_path), "config")
+    saved_size = int(saved["algo"].get("buffer_size") or saved["total_steps"])
+    if saved_size != size:
+        print(f"[drs] resume: keeping the saved replay capacity {saved_size} (config asks {size})")
+    return saved_size
+
+
+def make_replay_buffer(
+    cfg: DictConfig,
+    reward: StageDiscriminator | None,
+    device: torch.device,
+    resume_path: Path | None = None,
+) -> ReplayBuffer:
+    """The agent's replay buffer (:func:`replay_capacity` rows); with a stage reward, it is recomputed at sample time.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"total_steps": 100, "reward": {"formulation": "drs"},
+        ...     "algo": {"buffer_size": None, "batch_size": 8}})
+        >>> rb = make_replay_buffer(cfg, StageDiscriminator(3, 1), torch.device("cpu"))
+        >>> type(rb.transform[0]).__name__
+        'StageRewardTransform'
+    """
+    rb = ReplayBuffer(
+        storage=LazyTensorStorage(replay_capacity(cfg, resume_path), device=device),
+        batch_size=cfg.algo.batch_size,
+    )
+    if reward is not None:
+        rb.append_transform(StageRewardTransform(reward, formulation=cfg.reward.formulation))
+    return rb
+
+
+# ----------------------------------------------------------------------- checkpoint
+def make_checkpointer(
+    cfg: DictConfig,
+    directory: Path,
+    agent: Agent,
+    replay_buffer: ReplayBuffer,
+    run_state: Any,
+    learning: RewardLearning | None = None,
+    resume_path: Path | None = None,
+) -> RunCheckpointer:
+    """torchrl's rotating run checkpointer over everything a resumed run needs.
+
+    The component names (the agent's own, ``replay_buffer``, ``run_state``, ``rng``,
+    ``config`` and, when learning a reward, ``discriminator``, ``disc_optimizer``,
+    ``stage_buffers``, ``early_stop``) are what a resume reads back: keep them.
+
+    Examples:
+        >>> ckpt = make_checkpointer(cfg, run_dir / "checkpoints", agent, rb, state, learning)  # doctest: +SKIP
+    """
+    components: dict[str, Any] = {
+        **agent.checkpoint_components(),
+        "replay_buffer": replay_buffer,
+        "run_state": run_state,
+        "rng": GlobalRNGState(),
+        "config": OmegaConf.to_container(cfg, resolve=True),
+    }
+    if learning is not None:
+        components.update(learning.checkpoint_components())
+    return RunCheckpointer(
+        Checkpoint(**components),
+        directory=directory,
+        interval=cfg.checkpoint.every,
+        keep_last=cfg.checkpoint.get("keep_last", 2),
+        resume_path=resume_path,
+        optional=("logger",),
+    )
+
+
+def load_demos(cfg: DictConfig, obs_dim: int) -> TensorDictBase:
+    """The success demos of ``cfg.demos`` (.pkl reference format, ManiSkill .h5, or a .pt TensorDict).
+
+    Examples:
+        >>> demos = load_demos(cfg, observation_dim(env))  # doctest: +SKIP
+    """
+    from torchrl_drs.demos import load_maniskill_demos, load_reference_demos
+
+    path = str(cfg.demos)
+    if path.endswith(".pkl"):
+        demos = load_reference_demos(path)
+    elif path.endswith(".h5"):
+        demos = load_maniskill_demos(
+            path, _indicators(cfg), success_key=cfg.task.get("success_key", "success")
+        )
+    else:
+        from tensordict import TensorDict
+
+        demos = (
+            TensorDict.load(path)
+            if Path(path).is_dir()
+            else TensorDict(torch.load(path, weights_only=True))
+        )
+    got = demos["next", "observation"].shape[-1]
+    if got != obs_dim:
+        raise config_error(
+            "demos",
+            path,
+            f"observations with {obs_dim} features (this env's layout)",
+            f"The file has {got}.",
+        )
+    return demos
+
+
+def restore_or_load_demos(
+    cfg: DictConfig,
+    checkpointer: RunCheckpointer,
+    run_state: Any,
+    env: EnvBase,
+    learning: RewardLearning | None,
+    device: torch.device,
+) -> bool:
+    """Restores the checkpoint a resumed run points at, or else puts ``demos`` into the top stage buffer.
+
+    A resumed run reseeds its envs (``seed + 7919 * resumes``) and drops the stage
+    buffers' episodes in flight (the envs restart). Returns whether it resumed.
+
+    Examples:
+        >>> resumed = restore_or_load_demos(cfg, checkpointer, state, env, learning, device)  # doctest: +SKIP
+    """
+    if checkpointer.restore(map_location=device):
+        run_state.resumes += 1
+        if learning is not None:
+            learning.buffers.drop_pending()  # the envs restart: episodes in flight are lost
+        print(f"[drs] resumed from {checkpointer.resume_path} at env step {run_state.step}")
+        env.set_seed(cfg.seed + 7919 * run_state.resumes)
+        return True
+    if learning is not None and cfg.get("demos"):
+        n = learning.buffers.add_demos(load_demos(cfg, observation_dim(env)))
+        print(f"[drs] {n} demo states -> stage buffer B_{learning.discriminator.n_stages}")
+    return False
+
+
+# ------------------------------------------------------------------- collect, eval
+def updates_per_round(cfg: DictConfig) -> int:
+    """Agent updates per training round: ``algo.train_every * algo.utd``, at least one.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> updates_per_round(OmegaConf.create({"algo": {"train_every": 64, "utd": 0.5}}))
+        32
+    """
+    return max(1, int(round(cfg.algo.train_every * cfg.algo.utd)))
+
+
+def make_collector(cfg: DictConfig, env: EnvBase, agent: Agent, step: int = 0) -> Collector:
+    """A collector of ``algo.train_every`` env steps per batch, up to ``total_steps`` from ``step``.
+
+    Random actions until ``algo.learning_starts``; the collector shares the agent's
+    policy module (no copy to sync).
+
+    Examples:
+        >>> collector = make_collector(cfg, env, agent, step=state.step)  # doctest: +SKIP
+    """
+    algo = cfg.algo
+    return Collector(
+        env,
+        agent.policy,
+        frames_per_batch=algo.train_every,
+        total_frames=max(cfg.total_steps - step, algo.train_every),
+        init_random_frames=max(0, algo.learning_starts - step),
+        auto_register_policy_transforms=False,
+    )
+
+
+def make_evaluation(cfg: DictConfig, policy: Any) -> Evaluation | None:
+    """The periodic evaluation of ``eval.*`` on its own envs (seed + 10000); ``None`` when ``eval.episodes=0``.
+
+    Examples:
+        >>> evaluation = make_evaluation(cfg, agent.policy)  # doctest: +SKIP
+    """
+    if not cfg.eval.episodes:
+        return None
+    env = make_env(cfg, int(cfg.eval.get("num_envs", 1)), seed=cfg.seed + 10_000)
+    horizon = int(cfg.task.get("horizon") or 100)
+    return Evaluation(env, policy, cfg.eval.episodes, cfg.eval.every, horizon, stage_names(cfg))
