@@ -11,13 +11,13 @@ noisy machine hits both alike.
 What is measured: ``log_every`` is set to ``algo.train_every``, so the trainer logs
 one metrics row per training round. The script wraps ``MetricsCSV.log`` (in this
 process; the source is untouched) to stamp each row with ``time.perf_counter()``
-and ``time.process_time()``. From the row of the first round with updates (step >=
+and ``time.process_time()`` (a public method of the trainer's public class: the
+script stops if it is gone). From the row of the first round with updates (step >=
 ``algo.learning_starts``) to the last row it computes the steady rate
 ``(step_last - step_first) / (time_last - time_first)``: env steps/s of the rounds
 that collect *and* update, with env creation, the random-action warm-up and the
 final checkpoint / reward artifact all excluded (this equals what the csv's
-``time/env_steps_per_s`` column gives between those rows; without the hook the
-script falls back to the column). Nothing is subtracted. With the process CPU
+``time/env_steps_per_s`` column gives between those rows). Nothing is subtracted. With the process CPU
 clock the same steps give env steps per CPU-second: everything here runs in one
 process (the CPU simulation included), so that rate does not count time the
 process waited for a core; but the two vCPUs are hyperthreads of about one core,
@@ -26,12 +26,14 @@ creation included) is printed too, and so is the load other jobs put on the
 machine during each run. The headline is the median over repeats of the
 per-repeat ratio ``drs / sparse`` of the steady wall rates (goal >= 0.95).
 
-Where the steady rounds' time goes: the same hook also wraps a few methods on
-their classes (``ManiSkillEnv._step`` / ``_reset``, ``SACAgent.update``,
-``StageRewardTransform.forward``, ``StageBuffers.sample`` / ``extend``,
-``DiscriminatorLoss.forward``) and prints ms per round of each for both rewards;
-``rest`` is the round's wall time minus those (policy inference, SAC replay
-sampling, the discriminator's backward and Adam step, bookkeeping).
+Where the steady rounds' time goes: the trainer times its own phases with torchrl's
+``timeit`` and logs the seconds each took per window as ``time/<phase>_s`` columns
+of metrics.csv (one row per round here). The script sums them over the steady rows
+(:data:`PHASES`; it stops with an error if one of those columns is missing, e.g.
+after a phase was renamed in ``torchrl_drs.metrics.PHASES``) and prints ms per round
+of each for both rewards; ``rest`` is the round's wall time minus those (the
+non-finite check, the policy-weight sync, the checkpoint-interval check, the
+progress bar).
 
 The discriminator only trains once a head has both success and failure states.
 A random policy on PickCube almost never grasps, so without demos no head gets
@@ -124,8 +126,8 @@ def read_rates(
     """Steady env-steps/s between the first round with updates and the last logged round.
 
     ``stamps`` are ``(step, perf_counter, process_time)`` taken as each metrics row
-    was logged (empty if the hook could not be installed: then the wall rate comes
-    from the csv's ``time/env_steps_per_s`` alone and the CPU rate is NaN).
+    was logged (the wall rate comes from the csv's ``time/env_steps_per_s`` alone and
+    the CPU rate is NaN if they do not match the rows).
     """
     with metrics.open() as f:
         rows = [r for r in csv.DictReader(f) if r.get("time/env_steps_per_s")]
@@ -161,49 +163,35 @@ def write_demos(path: Path, obs_dim: int, n_indicators: int, n: int, seed: int) 
 
 
 # ------------------------------------------------------------------ part 1
-#: Methods timed inside train() for the per-round breakdown: (module, class, method, part).
-PROBED = (
-    ("torchrl_drs.envs.maniskill", "ManiSkillEnv", "_step", "env step+reset"),
-    ("torchrl_drs.envs.maniskill", "ManiSkillEnv", "_reset", "env step+reset"),
-    ("torchrl_drs.agents.sac", "SACAgent", "update", "SAC update (no sampling)"),
-    ("torchrl_drs.reward", "StageRewardTransform", "forward", "sample-time reward"),
-    ("torchrl_drs.buffers", "StageBuffers", "sample", "StageBuffers.sample"),
-    ("torchrl_drs.objectives", "DiscriminatorLoss", "forward", "disc loss forward"),
-    ("torchrl_drs.buffers", "StageBuffers", "extend", "StageBuffers.extend"),
-)
-PARTS = tuple(dict.fromkeys(p for *_, p in PROBED))
+#: The trainer's timeit phases read from metrics.csv (``time/<phase>_s``) -> table label.
+PHASES = {
+    "collect": "collect (env + policy)",
+    "replay_extend": "replay extend",
+    "stage_routing": "stage routing",
+    "replay_sample": "replay sample (+ reward)",
+    "agent_update": "SAC update",
+    "disc_step": "discriminator step",
+    "logging": "logging",
+}
 
 
-class Probe:
-    """Accumulates wall time spent in :data:`PROBED` methods (patched on their classes)."""
+def phase_ms_per_round(rows: list[dict[str, str]], i0: int) -> dict[str, float]:
+    """ms per round in each of :data:`PHASES` over the rows after ``rows[i0]`` (a row holds its window's).
 
-    def __init__(self) -> None:
-        self.acc = dict.fromkeys(PARTS, 0.0)
-        self._saved: list[tuple[type, str, object]] = []
-
-    def install(self) -> None:
-        import importlib
-
-        for module, cls_name, meth, part in PROBED:
-            cls = getattr(importlib.import_module(module), cls_name, None)
-            orig = getattr(cls, meth, None) if cls is not None else None
-            if orig is None or meth not in vars(cls):
-                continue  # renamed upstream: that part reads 0
-
-            def timed(*a, _orig=orig, _part=part, **kw):
-                t0 = time.perf_counter()
-                try:
-                    return _orig(*a, **kw)
-                finally:
-                    self.acc[_part] += time.perf_counter() - t0
-
-            self._saved.append((cls, meth, orig))
-            setattr(cls, meth, timed)
-
-    def uninstall(self) -> None:
-        for cls, meth, orig in reversed(self._saved):
-            setattr(cls, meth, orig)
-        self._saved.clear()
+    Raises ``KeyError`` naming the missing ``time/<phase>_s`` columns: a phase the
+    trainer no longer reports must not silently read 0.
+    """
+    missing = [p for p in PHASES if f"time/{p}_s" not in rows[0]]
+    if missing:
+        have = sorted(k for k in rows[0] if k.startswith("time/"))
+        raise KeyError(
+            f"metrics.csv has no column for the trainer phases {missing} (it has {have}); "
+            "update PHASES here to torchrl_drs.metrics.PHASES"
+        )
+    steady = rows[i0 + 1 :]
+    return {
+        p: 1e3 * sum(float(r[f"time/{p}_s"]) for r in steady) / max(1, len(steady)) for p in PHASES
+    }
 
 
 def run_train(args: argparse.Namespace, tmp: Path) -> dict[str, list[dict[str, float]]]:
@@ -233,36 +221,29 @@ def run_train(args: argparse.Namespace, tmp: Path) -> dict[str, list[dict[str, f
             cfg = compose(reward, args, demos)
             run_dir = tmp / f"rep{rep}-{reward}"
             stamps: list[tuple[int, float, float]] = []
-            parts: list[dict[str, float]] = []
-            probe = Probe()
-            csv_cls = getattr(trainer, "MetricsCSV", None)
-            orig_log = getattr(csv_cls, "log", None)
-            if orig_log is not None:  # time each logged round with both clocks
+            orig_log = trainer.MetricsCSV.log  # AttributeError if it is gone: no silent fallback
 
-                def log(self, step, metrics, _orig=orig_log, _st=stamps, _p=parts, _pr=probe):
-                    _st.append((int(step), time.perf_counter(), time.process_time()))
-                    _p.append(dict(_pr.acc))
-                    return _orig(self, step, metrics)
+            def log(self, step, metrics, _orig=orig_log, _st=stamps):
+                _st.append((int(step), time.perf_counter(), time.process_time()))
+                return _orig(self, step, metrics)
 
-                csv_cls.log = log
-                probe.install()
+            trainer.MetricsCSV.log = log  # time each logged round with both clocks
             gc.collect()
             load = OtherLoad()
             t0 = time.perf_counter()
             try:
                 train(cfg, run_dir)
             finally:
-                probe.uninstall()
-                if orig_log is not None:
-                    csv_cls.log = orig_log
+                trainer.MetricsCSV.log = orig_log
             wall = time.perf_counter() - t0
             res = read_rates(run_dir / "metrics.csv", args.learning_starts, stamps)
-            i0 = next((i for i, st in enumerate(stamps) if st[0] >= args.learning_starts), None)
-            if i0 is not None and len(parts) > i0 + 1:
-                n_rounds = len(parts) - 1 - i0
-                for part in PARTS:
-                    res[f"ms/{part}"] = 1e3 * (parts[-1][part] - parts[i0][part]) / n_rounds
-                res["ms/rest"] = 1e3 * res["round_s"] - sum(res[f"ms/{p}"] for p in PARTS)
+            with (run_dir / "metrics.csv").open() as f:
+                rows = [r for r in csv.DictReader(f) if r.get("time/env_steps_per_s")]
+            i0 = next((i for i, r in enumerate(rows) if float(r["step"]) >= args.learning_starts))
+            if len(rows) > i0 + 1:
+                ms = phase_ms_per_round(rows, i0)
+                res.update({f"ms/{p}": v for p, v in ms.items()})
+                res["ms/rest"] = 1e3 * res["round_s"] - sum(ms.values())
             res["wall"] = wall
             res["other_load"] = load.cores()
             results[reward].append(res)
@@ -310,18 +291,18 @@ def report_train(args: argparse.Namespace, results: dict[str, list[dict[str, flo
     if all("ms/rest" in r for rs in results.values() for r in rs):
         print(
             "  where a steady round's wall time goes (ms per round, median over repeats; timed "
-            "inside train() by wrapping these methods):"
+            "inside train() with torchrl's timeit, the csv's time/<phase>_s columns):"
         )
         print(f"    {'part':<28} {'drs':>9} {'sparse':>9} {'drs - sparse':>13}")
-        for part in (*PARTS, "rest", "round"):
+        for part in (*PHASES, "rest", "round"):
             key = "round_s" if part == "round" else f"ms/{part}"
             scale = 1e3 if part == "round" else 1.0
             d = statistics.median(r[key] * scale for r in results["drs"])
             sp = statistics.median(r[key] * scale for r in results["sparse"])
-            print(f"    {part:<28} {d:9.1f} {sp:9.1f} {d - sp:13.1f}")
+            print(f"    {PHASES.get(part, part):<28} {d:9.1f} {sp:9.1f} {d - sp:13.1f}")
         print(
-            "    (rest: policy inference in the collector, SAC replay sampling and extend, the "
-            "discriminator's backward + Adam, bookkeeping)"
+            "    (rest: the non-finite check, the policy-weight sync, the checkpoint-interval "
+            "check, the progress bar)"
         )
     med = statistics.median(steady)
     print(f"  -> drs/sparse = {med:.3f}: {'meets' if med >= 0.95 else 'MISSES'} the >= 0.95 goal")
@@ -337,15 +318,17 @@ def report_train(args: argparse.Namespace, results: dict[str, list[dict[str, flo
 # ------------------------------------------------------------------ part 2
 def build_micro(args: argparse.Namespace, obs_dim: int, n_stages: int):
     """The pieces the DrS loop adds, on random data, wired like train() wires them."""
+    from omegaconf import OmegaConf
     from tensordict import TensorDict
     from torchrl.data import Bounded, LazyTensorStorage, ReplayBuffer
 
     from torchrl_drs.agents import SACAgent
     from torchrl_drs.buffers import StageBuffers
+    from torchrl_drs.builders import make_reward_learning
+    from torchrl_drs.metrics import LoggingWindow
     from torchrl_drs.modules import StageDiscriminator
-    from torchrl_drs.objectives import DiscriminatorLoss
     from torchrl_drs.reward import StageRewardTransform
-    from torchrl_drs.trainer import discriminator_step
+    from torchrl_drs.trainer import RunState, update_round
 
     torch.manual_seed(args.seed)
     g = torch.Generator().manual_seed(args.seed)
@@ -394,7 +377,21 @@ def build_micro(args: argparse.Namespace, obs_dim: int, n_stages: int):
     # Stage buffers with rows in every B_j: one env per stage j, an episode of
     # constant stage j that ends at its last step, routed whole into B_j.
     per = max(args.disc_batch_size, n // (n_stages + 1))
-    stage_buffers = StageBuffers(n_stages, capacity=4 * per)
+    disc_cfg = {"lr": 3e-4, "batch_size": args.disc_batch_size, "threshold": 0.95}
+    learning = make_reward_learning(  # the trainer's: fused Adam, the trainer's step
+        OmegaConf.create(
+            {
+                "phase": "learn",
+                "reward": {
+                    "formulation": "drs",
+                    "disc": {**disc_cfg, "min_episodes": 20, "capacity": 4 * per},
+                },
+            }
+        ),
+        disc,
+        torch.device("cpu"),
+    )
+    stage_buffers = learning.buffers
     stage_buffers.extend(
         TensorDict(
             next=TensorDict(
@@ -408,37 +405,22 @@ def build_micro(args: argparse.Namespace, obs_dim: int, n_stages: int):
             batch_size=[n_stages + 1, per],
         )
     )
-    disc_loss = DiscriminatorLoss(disc)
-    disc_optim = torch.optim.Adam(disc.parameters(), lr=3e-4)
-    window: dict[str, list[float]] = {}
+    window, state = LoggingWindow(args.num_envs, ["success"]), RunState()
     fixed_disc_batch = stage_buffers.sample(args.disc_batch_size)
 
-    def sac_sparse():
-        sample = rb_sparse.sample()
-        agent_sparse.update(sample)
-        float(sample["next", "reward"].mean())
+    def sac_update(agent, rb):  # the trainer's round of one update: rb.sample + update + reads
+        update_round(agent, rb, 1, state, window)
+        window.values.clear()
 
-    def sac_drs():
-        sample = rb_drs.sample()
-        agent_drs.update(sample)
-        float(sample["next", "reward"].mean())
+    def disc_step():  # the trainer's step: StageBuffers.sample, loss, checks, Adam, accuracy reads
+        learning.step(window.add)
+        window.values.clear()
 
-    def disc_step(batch=None):
-        # trainer.py's inner block: discriminator_step, then the per-head accuracy reads
-        if batch is None:
-            d = discriminator_step(disc_loss, disc_optim, stage_buffers, args.disc_batch_size)
-        else:  # a fixed batch (loss + backward + Adam only)
-            d = disc_loss(batch)
-            disc_optim.zero_grad(set_to_none=True)
-            d["loss_discriminator"].backward()
-            disc_optim.step()
-        if d is not None:
-            for k in range(n_stages):
-                if bool(d["active_heads"][k]):
-                    window.setdefault(f"disc/accuracy_head{k}", []).append(
-                        float(d["accuracy_per_head"][k])
-                    )
-        window.clear()
+    def disc_fixed_batch():  # loss + backward + Adam only
+        d = learning.loss(fixed_disc_batch)
+        learning.optimizer.zero_grad(set_to_none=True)
+        d["loss_discriminator"].backward()
+        learning.optimizer.step()
 
     # one training round's collector batch [num_envs, train_every / num_envs]
     t_env = args.train_every // args.num_envs
@@ -456,13 +438,13 @@ def build_micro(args: argparse.Namespace, obs_dim: int, n_stages: int):
     )
 
     return {
-        "SAC update, sparse (rb.sample + update)": sac_sparse,
-        "SAC update, drs (+ sample-time reward)": sac_drs,
+        "SAC update, sparse (rb.sample + update)": lambda: sac_update(agent_sparse, rb_sparse),
+        "SAC update, drs (+ sample-time reward)": lambda: sac_update(agent_drs, rb_drs),
         "rb.sample, sparse": rb_sparse.sample,
         "rb.sample, drs (reward transform)": rb_drs.sample,
         "disc step (as in trainer)": disc_step,
         "  disc: StageBuffers.sample only": lambda: stage_buffers.sample(args.disc_batch_size),
-        "  disc: loss+backward+Adam, fixed batch": lambda: disc_step(fixed_disc_batch),
+        "  disc: loss+backward+Adam, fixed batch": disc_fixed_batch,
         "  disc: direct-gather sample (prototype)": lambda: direct_gather_sample(
             stage_buffers, args.disc_batch_size
         ),

@@ -1,0 +1,86 @@
+"""train()'s per-window timeit phases, and the overhead benchmark that reads them."""
+
+from __future__ import annotations
+
+import csv
+import importlib.util
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+from hydra import compose, initialize_config_module
+
+from torchrl_drs.trainer import PHASES, train
+
+REPO = Path(__file__).resolve().parents[1]
+#: The phases train() must report (what benchmarks/bench_drs_overhead.py and users read).
+EXPECTED = (
+    "collect",
+    "replay_extend",
+    "stage_routing",
+    "replay_sample",
+    "agent_update",
+    "disc_step",
+    "eval",
+    "logging",
+)
+
+
+@pytest.fixture(scope="module")
+def rows(tmp_path_factory) -> list[dict[str, str]]:
+    """A tiny DrS learning run (DQN on navigation, synthetic success demos): every phase runs."""
+    run_dir = tmp_path_factory.mktemp("phases")
+    demos = run_dir / "demos.pt"  # success states for the one head: it trains from the start
+    torch.save({"next": {"observation": torch.randn(64, 13)}}, demos)
+    with initialize_config_module("torchrl_drs.conf", version_base=None):
+        cfg = compose(
+            "learn",
+            overrides=[
+                "task=navigation_train",
+                "algo=dqn",
+                "reward=drs",
+                f"demos={demos}",
+                "total_steps=1600",
+                "algo.learning_starts=320",
+                "log_every=320",
+                "eval.every=800",
+                "eval.episodes=2",
+                "checkpoint.every=100000",
+                "progress=false",
+            ],
+        )
+    train(cfg, run_dir)
+    with (run_dir / "metrics.csv").open() as f:
+        return [r for r in csv.DictReader(f) if r.get("time/env_steps_per_s")]
+
+
+def test_train_logs_every_timeit_phase_per_window(rows):
+    assert set(EXPECTED) == set(PHASES)
+    for phase in EXPECTED:
+        values = [float(r[f"time/{phase}_s"]) for r in rows]
+        assert all(v >= 0 for v in values), phase
+        assert any(v > 0 for v in values), phase  # each phase ran in some window
+
+
+def _bench():
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    try:
+        spec = importlib.util.spec_from_file_location(
+            "bench_drs_overhead", REPO / "benchmarks" / "bench_drs_overhead.py"
+        )
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+    finally:
+        sys.path.remove(str(REPO / "benchmarks"))
+
+
+def test_overhead_benchmark_reads_the_trainer_phases(rows):
+    bench = _bench()
+    assert set(bench.PHASES) <= set(PHASES)
+    ms = bench.phase_ms_per_round(rows, 0)
+    assert set(ms) == set(bench.PHASES) and ms["agent_update"] > 0
+    renamed = [{k: v for k, v in r.items() if k != "time/disc_step_s"} for r in rows]
+    with pytest.raises(KeyError, match="disc_step"):
+        bench.phase_ms_per_round(renamed, 0)
