@@ -15,6 +15,9 @@ What it does, top to bottom:
    exactly -1 at success), a saved reward artifact, re-loaded and checked against
    the env, and the reward recomputed at sample time from a replay buffer.
 
+The parts are the trainer's own, from the same builders (``torchrl_drs.builders``)
+and config (``conf/learn.yaml`` with ``reward=drs``; the task is this script's).
+
 Run ``bash scripts/main.sh`` (or ``.venv/bin/python recipes/quickstart.py --help``).
 """
 
@@ -25,25 +28,22 @@ import time
 from pathlib import Path
 
 import torch
+from hydra import compose, initialize_config_module
+from omegaconf import DictConfig
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, ReplayBuffer
-from torchrl.envs import TransformedEnv
 
-from torchrl_drs import (
-    DiscriminatorLoss,
-    HeadEarlyStop,
-    StageBuffers,
-    StageDiscriminator,
-    StageIndicatorTransform,
-    StageRewardTransform,
-    check_compatible,
-    load_reward,
-    save_reward,
-    stage_reward,
+from torchrl_drs import stage_reward
+from torchrl_drs.builders import (
+    make_env,
+    make_replay_buffer,
+    make_reward,
+    make_reward_learning,
+    observation_dim,
+    save_learned_reward,
+    stage_names,
 )
-from torchrl_drs.envs import ManiSkillEnv
 
 # PickCube-v1 state observation layout (ManiSkill 3.0.1): qpos 9, qvel 9,
 # is_grasped 1 (index 18), tcp_pose 7, goal_pos 3, obj_pose 7, tcp_to_obj 3
@@ -84,6 +84,38 @@ def rates(highest: torch.Tensor, n_stages: int) -> str:
     )
 
 
+def quickstart_config(args: argparse.Namespace) -> DictConfig:
+    """``conf/learn.yaml`` with ``reward=drs`` (10x the paper's disc lr: few steps here) and this script's task."""
+    frames = args.num_envs * args.horizon
+    with initialize_config_module("torchrl_drs.conf", version_base=None):
+        cfg = compose(
+            "learn",
+            overrides=[
+                "reward=drs",
+                f"reward.disc.lr={3e-4 * 10}",
+                "reward.disc.min_episodes=4",
+                f"reward.disc.batch_size={args.disc_batch}",
+                f"seed={args.seed}",
+                f"total_steps={frames * args.batches}",
+                f"algo.buffer_size={frames}",
+                "algo.batch_size=256",
+            ],
+        )
+    cfg.task = {
+        "name": "quickstart",
+        "family": "pick_cube",
+        "env": {
+            "_target_": "torchrl_drs.envs.ManiSkillEnv",
+            "env_id": "PickCube-v1",
+            "control_mode": "pd_ee_delta_pos",
+            "max_episode_steps": args.horizon,
+        },
+        "indicators": INDICATORS,
+        "success_key": "success",
+    }
+    return cfg
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--num-envs", type=int, default=4)
@@ -94,23 +126,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("outputs/quickstart"))
     args = parser.parse_args(argv)
+    cfg = quickstart_config(args)
+    device = torch.device("cpu")
     torch.manual_seed(args.seed)
     t_start = time.perf_counter()
 
     print(
         f"[1/4] ManiSkill3 PickCube-v1 x {args.num_envs} envs (CPU sim), stage indicators {list(INDICATORS)} + success"
     )
-    base = ManiSkillEnv(
-        "PickCube-v1",
-        num_envs=args.num_envs,
-        control_mode="pd_ee_delta_pos",
-        seed=args.seed,
-        max_episode_steps=args.horizon,
-    )
-    stages = StageIndicatorTransform(INDICATORS)
-    env = TransformedEnv(base, stages)
-    n_stages = stages.n_stages
-    obs_dim = env.observation_spec["observation"].shape[-1]
+    env = make_env(cfg, args.num_envs, seed=args.seed)
+    n_stages = len(stage_names(cfg))
 
     noise = torch.linspace(0.0, 1.5, args.num_envs)
     policy = TensorDictModule(
@@ -120,11 +145,8 @@ def main(argv: list[str] | None = None) -> None:
         f"[2/4] noisy scripted policy, action noise std per env: {[round(x, 2) for x in noise.tolist()]}"
     )
 
-    disc = StageDiscriminator(obs_dim, n_stages)
-    loss_fn = DiscriminatorLoss(disc)
-    optim = torch.optim.Adam(disc.parameters(), lr=3e-4 * 10)  # 10x the paper's lr: few steps here
-    buffers = StageBuffers(n_stages)
-    early_stop = HeadEarlyStop(n_stages, min_episodes=4)
+    disc = make_reward(cfg, env, device)  # a fresh discriminator (phase=learn)
+    learning = make_reward_learning(cfg, disc, device)  # stage buffers, loss, Adam, early stop
     frames = args.num_envs * args.horizon
     collector = Collector(
         env,
@@ -141,19 +163,15 @@ def main(argv: list[str] | None = None) -> None:
     last_batch: TensorDictBase | None = None
     t0 = time.perf_counter()
     for i, batch in enumerate(collector):
-        highest = buffers.extend(batch)
+        highest = learning.route(batch)
         all_highest.append(highest)
-        early_stop.update(highest)
-        early_stop.end_window()
-        early_stop.apply(disc)
+        learning.end_window()  # head early stop, judged after every batch here (trainer: per window)
         out = None
         for _ in range(args.disc_steps):
-            if not buffers.has_data().any():
+            step = learning.step()
+            if step is None:  # no head has data yet (or all are done)
                 break
-            out = loss_fn(buffers.sample(args.disc_batch))
-            optim.zero_grad()
-            out["loss_discriminator"].backward()
-            optim.step()
+            out = step
         acc = (
             "-"
             if out is None
@@ -166,7 +184,7 @@ def main(argv: list[str] | None = None) -> None:
         )
         print(
             f"  batch {i + 1}: {highest.numel()} episodes ended ({rates(highest, n_stages)}); "
-            f"buffers B_0..B_{n_stages} = {buffers.sizes}; head accuracy [{acc}]; done heads {disc.done.tolist()}"
+            f"buffers B_0..B_{n_stages} = {learning.buffers.sizes}; head accuracy [{acc}]; done heads {disc.done.tolist()}"
         )
         last_batch = batch
     collector.shutdown()
@@ -190,21 +208,15 @@ def main(argv: list[str] | None = None) -> None:
                 raise RuntimeError("stage bands overlap: this is a bug")
             prev_max = r.max()
     args.out.mkdir(parents=True, exist_ok=True)
-    path = save_reward(
-        args.out / "reward.pt",
-        disc,
-        indicator_names=list(INDICATORS),
-        task_family="pick_cube",
-        formulation="drs",
-    )
-    disc2, meta = load_reward(path)
-    check_compatible(meta, env)
+    path = save_learned_reward(cfg, disc, args.out / "reward.pt")
+    # the reuse phase's reward: loaded from the artifact, checked against the env, frozen
+    cfg.phase, cfg.reward.checkpoint = "reuse", str(path)
+    disc2 = make_reward(cfg, env, device)
     print(
-        f"  saved {path} (K={meta['n_stages']}, obs_dim={meta['obs_dim']}, indicators {meta['indicator_names']}); "
+        f"  saved {path} (K={disc2.n_stages}, obs_dim={observation_dim(env)}, indicators {list(INDICATORS)}); "
         "re-loaded and checked against the env: compatible"
     )
-    rb = ReplayBuffer(storage=LazyTensorStorage(frames), batch_size=256)
-    rb.append_transform(StageRewardTransform(disc2.mark_all_trained()))
+    rb = make_replay_buffer(cfg, disc2, device)  # the reward is recomputed at sample time
     rb.extend(last_batch.reshape(-1))
     sample = rb.sample()
     print(
