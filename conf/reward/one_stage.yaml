@@ -1,13 +1,6 @@
 # One-stage DrS: success is the only indicator (K = 1).
+defaults:
+  - drs
+  - _self_
 name: one_stage
-formulation: drs
-env_reward_mode: sparse
 one_stage: true
-checkpoint: null
-disc:
-  hidden: 32
-  lr: 3.0e-4
-  batch_size: 1024       # success and failure states per head per step
-  threshold: 0.95        # disc_th: head early stop
-  min_episodes: 20       # fewest episodes a logging window needs to judge it
-  capacity: null         # rows per stage buffer (null: 2M, allocated lazily)

@@ -1,13 +1,6 @@
 # Ablation (appendix E.3): sum_k tanh(D_k(s')) over all trained heads.
+defaults:
+  - drs
+  - _self_
 name: sum_tanh
 formulation: sum_tanh
-env_reward_mode: sparse
-one_stage: false
-checkpoint: null
-disc:
-  hidden: 32
-  lr: 3.0e-4
-  batch_size: 1024       # success and failure states per head per step
-  threshold: 0.95        # disc_th: head early stop
-  min_episodes: 20       # fewest episodes a logging window needs to judge it
-  capacity: null         # rows per stage buffer (null: 2M, allocated lazily)
