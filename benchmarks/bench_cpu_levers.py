@@ -33,11 +33,11 @@ from _timing import OtherLoad
 #: name -> (overrides, env steps to run)
 VARIANTS: dict[str, tuple[list[str], int]] = {
     "sac_cpu": ([], 40_960),
-    "16 envs": (["algo.num_envs=16", "algo.train_every=16"], 20_480),
+    "16 envs": (["algo.collector.num_envs=16", "algo.collector.train_every=16"], 20_480),
     "UTD 0.5": (["algo.utd=0.5"], 10_240),
-    "3x256 nets": (["algo.hidden=256", "algo.depth=3"], 20_480),
-    "batch 1024": (["algo.batch_size=1024", "reward.disc.batch_size=1024"], 20_480),
-    "bf16 autocast": (["algo.autocast=bf16"], 40_960),
+    "3x256 nets": (["algo.agent.hidden=256", "algo.agent.depth=3"], 20_480),
+    "batch 1024": (["algo.replay.batch_size=1024", "reward.disc.batch_size=1024"], 20_480),
+    "bf16 autocast": (["algo.agent.autocast=bf16"], 40_960),
     "paper (algo=sac)": (["algo=sac", "reward.disc.batch_size=1024"], 4_096),
 }
 
@@ -59,7 +59,7 @@ def run(overrides: list[str], steps: int, demos: Path, out: Path) -> float:
                 "reward.disc.batch_size=256",
                 f"demos={demos}",
                 f"total_steps={steps}",
-                "algo.learning_starts=2048",
+                "algo.collector.learning_starts=2048",
                 f"log_every={window}",
                 "eval.every=0",
                 "eval.episodes=0",

@@ -8,12 +8,12 @@ discriminator step per SAC update, the DrS reward recomputed at sample time). Th
 order alternates per repeat (drs sparse, sparse drs, ...) so that drift of this
 noisy machine hits both alike.
 
-What is measured: ``log_every`` is set to ``algo.train_every``, so the trainer logs
+What is measured: ``log_every`` is set to ``algo.collector.train_every``, so the trainer logs
 one metrics row per training round. The script wraps ``MetricsCSV.log`` (in this
 process; the source is untouched) to stamp each row with ``time.perf_counter()``
 and ``time.process_time()`` (a public method of the trainer's public class: the
 script stops if it is gone). From the row of the first round with updates (step >=
-``algo.learning_starts``) to the last row it computes the steady rate
+``algo.collector.learning_starts``) to the last row it computes the steady rate
 ``(step_last - step_first) / (time_last - time_first)``: env steps/s of the rounds
 that collect *and* update, with env creation, the random-action warm-up and the
 final checkpoint / reward artifact all excluded (this equals what the csv's
@@ -104,13 +104,13 @@ def compose(reward: str, args: argparse.Namespace, demos: str | None):
         f"total_steps={args.total_steps}",
         f"log_every={args.train_every}",
         "checkpoint.every=1000000000",
-        f"algo.num_envs={args.num_envs}",
-        f"algo.train_every={args.train_every}",
+        f"algo.collector.num_envs={args.num_envs}",
+        f"algo.collector.train_every={args.train_every}",
         f"algo.utd={args.utd}",
-        f"algo.learning_starts={args.learning_starts}",
-        f"algo.batch_size={args.batch_size}",
-        f"algo.hidden={args.hidden}",
-        f"algo.depth={args.depth}",
+        f"algo.collector.learning_starts={args.learning_starts}",
+        f"algo.replay.batch_size={args.batch_size}",
+        f"algo.agent.hidden={args.hidden}",
+        f"algo.agent.depth={args.depth}",
     ]
     if reward == "drs":
         overrides.append(f"reward.disc.batch_size={args.disc_batch_size}")
@@ -588,7 +588,10 @@ def main() -> None:
     )
     parser.add_argument("--num-envs", type=int, default=4)
     parser.add_argument(
-        "--train-every", type=int, default=64, help="env steps per round (algo.train_every)"
+        "--train-every",
+        type=int,
+        default=64,
+        help="env steps per round (algo.collector.train_every)",
     )
     parser.add_argument(
         "--utd", type=float, default=0.5, help="SAC updates per env step (algo.utd)"

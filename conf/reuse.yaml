@@ -12,7 +12,8 @@ defaults:
 phase: reuse
 total_steps: 6000000
 algo:
-  tau: 0.01            # the reference reuse script's default
+  agent:
+    tau: 0.01          # the reference reuse script's default
 
 hydra:
   run:

@@ -22,9 +22,11 @@ def job(phase: str, overrides: list[str], run_dir: str) -> str:
     import torch
     from hydra import compose, initialize_config_module
 
+    from torchrl_drs.config import check_overrides
     from torchrl_drs.trainer import train
 
     torch.set_num_threads(1)
+    check_overrides(overrides)
     with initialize_config_module("torchrl_drs.conf", version_base=None):
         cfg = compose(phase, overrides=overrides)
     t0 = time.perf_counter()

@@ -97,8 +97,8 @@ def quickstart_config(args: argparse.Namespace) -> DictConfig:
                 f"reward.disc.batch_size={args.disc_batch}",
                 f"seed={args.seed}",
                 f"total_steps={frames * args.batches}",
-                f"algo.buffer_size={frames}",
-                "algo.batch_size=256",
+                f"algo.replay.buffer_size={frames}",
+                "algo.replay.batch_size=256",
             ],
         )
     cfg.task = {

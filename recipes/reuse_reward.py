@@ -4,10 +4,12 @@ python recipes/reuse_reward.py reward.checkpoint=outputs/learn/.../reward.pt
 python recipes/reuse_reward.py -m seed=0,1,2 reward=drs,sparse reward.checkpoint=...
 """
 
+import sys
+
 import hydra
 from omegaconf import DictConfig
 
-from torchrl_drs.cli import run
+from torchrl_drs.cli import exit_on_moved_keys, run
 
 
 @hydra.main(version_base=None, config_path="../conf", config_name="reuse")
@@ -16,4 +18,5 @@ def main(cfg: DictConfig) -> float:
 
 
 if __name__ == "__main__":
+    exit_on_moved_keys(sys.argv[1:])
     main()

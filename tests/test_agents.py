@@ -28,7 +28,14 @@ def _batch(n: int = 64) -> TensorDict:
 def _fit(autocast: str | None, steps: int = 300) -> tuple[float, float, SACAgent]:
     torch.manual_seed(0)
     agent = make_agent(
-        {"name": "sac", "hidden": 32, "depth": 2, "autocast": autocast},
+        {
+            "agent": {
+                "_target_": "torchrl_drs.agents.SACAgent",
+                "hidden": 32,
+                "depth": 2,
+                "autocast": autocast,
+            }
+        },
         5,
         Bounded(-1.0, 1.0, shape=(2,)),
     )
@@ -49,5 +56,57 @@ def test_bf16_autocast_update_keeps_float32_weights_and_learns_like_float32():
 
 
 def test_autocast_choice_is_checked():
-    with pytest.raises(ValueError, match="algo.autocast"):
+    with pytest.raises(ValueError, match="algo.agent.autocast"):
         SACAgent(5, Bounded(-1.0, 1.0, shape=(2,)), autocast="fp8")
+
+
+class _NoSchedule:
+    """Has a policy and an update, but not the rest of the interface."""
+
+    policy = None
+
+    def update(self, batch):
+        return batch
+
+
+def test_agents_satisfy_the_agent_protocol():
+    from torchrl.data import OneHot
+
+    from torchrl_drs.agents import Agent, DQNAgent
+
+    assert isinstance(SACAgent(5, Bounded(-1.0, 1.0, shape=(2,)), hidden=8, depth=1), Agent)
+    assert isinstance(DQNAgent(5, OneHot(3), hidden=8, depth=1), Agent)
+    assert not isinstance(_NoSchedule(), Agent)
+
+
+def test_make_agent_instantiates_the_config_target_with_the_env_sizes():
+    from hydra import compose, initialize_config_module
+    from torchrl.data import OneHot
+
+    from torchrl_drs.agents import DQNAgent
+
+    with initialize_config_module("torchrl_drs.conf", version_base=None):
+        algo = compose("learn", overrides=["algo=dqn"]).algo
+    agent = make_agent(algo, 13, OneHot(5), total_steps=10_000)
+    assert isinstance(agent, DQNAgent)
+    assert agent.eps_steps == 3000  # algo.eps_fraction=0.3 of total_steps (agent.eps_steps null)
+    assert agent.qvalue.module[0].in_features == 13
+    algo.agent.eps_steps = 50  # an explicit schedule wins over the fraction
+    assert make_agent(algo, 13, OneHot(5), total_steps=10_000).eps_steps == 50
+
+
+class _NotAnAgent:
+    def __init__(self, observation_dim, action_spec, device="cpu"):
+        self.policy = None
+
+
+def test_make_agent_builds_project_agents_only(monkeypatch):
+    import torchrl_drs.agents
+    from torchrl_drs.config import ConfigError
+
+    spec = Bounded(-1.0, 1.0, shape=(2,))
+    with pytest.raises(ConfigError, match="algo.agent._target_.*Only the project's own classes"):
+        make_agent({"agent": {"_target_": "os.system"}}, 5, spec)
+    monkeypatch.setattr(torchrl_drs.agents, "NotAnAgent", _NotAnAgent, raising=False)
+    with pytest.raises(TypeError, match="lacks the torchrl_drs.agents.Agent interface"):
+        make_agent({"agent": {"_target_": "torchrl_drs.agents.NotAnAgent"}}, 5, spec)

@@ -189,13 +189,13 @@ def test_objects_group_selects_the_set():
 
 
 SMALL = [
-    "algo.num_envs=4",
-    "algo.train_every=32",
+    "algo.collector.num_envs=4",
+    "algo.collector.train_every=32",
     "algo.utd=0.125",
-    "algo.batch_size=64",
-    "algo.hidden=32",
-    "algo.depth=2",
-    "algo.learning_starts=300",
+    "algo.replay.batch_size=64",
+    "algo.agent.hidden=32",
+    "algo.agent.depth=2",
+    "algo.collector.learning_starts=300",
     "reward.disc.batch_size=64",
     "log_every=400",
     "eval.every=800",

@@ -17,12 +17,12 @@ from torchrl_drs.trainer import ConfigError, validate_config
 
 BIN = Path(sys.executable).parent
 TINY = [
-    "algo.num_envs=4",
-    "algo.train_every=16",
-    "algo.batch_size=64",
-    "algo.hidden=32",
-    "algo.depth=2",
-    "algo.learning_starts=200",
+    "algo.collector.num_envs=4",
+    "algo.collector.train_every=16",
+    "algo.replay.batch_size=64",
+    "algo.agent.hidden=32",
+    "algo.agent.depth=2",
+    "algo.collector.learning_starts=200",
     "reward.disc.batch_size=64",
     "log_every=200",
     "eval.every=400",
@@ -163,9 +163,18 @@ def test_killed_run_resumes_where_it_stopped(tmp_path):
     ("overrides", "message"),
     [
         (["total_steps=-5"], "'total_steps': expected a positive integer, got -5"),
-        (["algo.train_every=10"], "'algo.train_every': expected a multiple of algo.num_envs=16"),
+        (
+            ["algo.collector.train_every=10"],
+            "'algo.collector.train_every': expected a multiple of algo.collector.num_envs=16",
+        ),
         (["reward.formulation=bogus"], "'reward.formulation'"),
         (["task.env._target_=os.system"], "only the project's own classes"),
+        (["algo.agent._target_=os.system"], "'algo.agent._target_'"),
+        (
+            ["+algo.num_envs=8"],
+            "'algo.num_envs': expected no value (the key moved to 'algo.collector.num_envs')",
+        ),
+        (["algo.utd=???"], "'algo.utd': expected a value"),
         (["eval.episodes=-1"], "'eval.episodes'"),
     ],
 )
@@ -175,6 +184,13 @@ def test_bad_configs_fail_before_training(overrides, message):
     with pytest.raises(ConfigError) as err:
         validate_config(cfg)
     assert message.lower() in str(err.value).lower()
+
+
+def test_moved_key_on_the_command_line_names_its_new_key(tmp_path):
+    proc = run("drs-learn", "algo.num_envs=8", f"hydra.run.dir={tmp_path}", check=False)
+    assert proc.returncode != 0
+    assert "'algo.num_envs'" in proc.stderr and "`algo.collector.num_envs=8`" in proc.stderr
+    assert not (tmp_path / "metrics.csv").exists()
 
 
 def test_reuse_without_checkpoint_and_unknown_group(tmp_path):
@@ -194,7 +210,7 @@ def test_multirun_sweep_over_baseline_rewards(tmp_path):
         f"reward={','.join(rewards)}",
         *[a for a in TINY if not a.startswith("reward.")],
         "total_steps=64",
-        "algo.learning_starts=32",
+        "algo.collector.learning_starts=32",
         "log_every=32",
         "eval.episodes=0",
         f"hydra.sweep.dir={tmp_path}",
@@ -220,8 +236,8 @@ def test_non_finite_loss_stops_after_checkpoint(tmp_path):
                 "task=navigation_test",
                 "algo=dqn",
                 "reward=sparse",
-                "algo.lr=1e30",
-                "algo.learning_starts=64",
+                "algo.agent.lr=1e30",
+                "algo.collector.learning_starts=64",
                 "total_steps=4000",
                 "eval.episodes=0",
                 "progress=false",

@@ -42,7 +42,7 @@ def rows(tmp_path_factory) -> list[dict[str, str]]:
                 "reward=drs",
                 f"demos={demos}",
                 "total_steps=1600",
-                "algo.learning_starts=320",
+                "algo.collector.learning_starts=320",
                 "log_every=320",
                 "eval.every=800",
                 "eval.episodes=2",

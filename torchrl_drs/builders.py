@@ -276,22 +276,25 @@ def make_reward_learning(
 
 # -------------------------------------------------------------------------- replay
 def replay_capacity(cfg: DictConfig, resume_path: Path | None = None) -> int:
-    """Rows of the replay buffer: ``algo.buffer_size``, or ``total_steps`` when null.
+    """Rows of the replay buffer: ``algo.replay.buffer_size``, or ``total_steps`` when null.
 
     A resumed run keeps the capacity its checkpoint was saved with (the storage is
     restored as saved), even when it extends ``total_steps``: beyond it the buffer
-    overwrites its oldest rows.
+    overwrites its oldest rows. (A checkpoint written before ``algo.replay`` existed
+    holds ``algo.buffer_size``.)
 
     Examples:
         >>> from omegaconf import OmegaConf
-        >>> replay_capacity(OmegaConf.create({"total_steps": 1000, "algo": {"buffer_size": None}}))
+        >>> replay_capacity(OmegaConf.create({"total_steps": 1000,
+        ...     "algo": {"replay": {"buffer_size": None}}}))
         1000
     """
-    size = int(cfg.algo.get("buffer_size") or cfg.total_steps)
+    size = int(cfg.algo.replay.get("buffer_size") or cfg.total_steps)
     if resume_path is None:
         return size
     saved = Checkpoint.read_component(resolve_checkpoint_path(resume_path), "config")
-    saved_size = int(saved["algo"].get("buffer_size") or saved["total_steps"])
+    saved_replay = saved["algo"].get("replay", saved["algo"])
+    saved_size = int(saved_replay.get("buffer_size") or saved["total_steps"])
     if saved_size != size:
         print(f"[drs] resume: keeping the saved replay capacity {saved_size} (config asks {size})")
     return saved_size
@@ -308,14 +311,14 @@ def make_replay_buffer(
     Examples:
         >>> from omegaconf import OmegaConf
         >>> cfg = OmegaConf.create({"total_steps": 100, "reward": {"formulation": "drs"},
-        ...     "algo": {"buffer_size": None, "batch_size": 8}})
+        ...     "algo": {"replay": {"buffer_size": None, "batch_size": 8}}})
         >>> rb = make_replay_buffer(cfg, StageDiscriminator(3, 1), torch.device("cpu"))
         >>> type(rb.transform[0]).__name__
         'StageRewardTransform'
     """
     rb = ReplayBuffer(
         storage=LazyTensorStorage(replay_capacity(cfg, resume_path), device=device),
-        batch_size=cfg.algo.batch_size,
+        batch_size=cfg.algo.replay.batch_size,
     )
     if reward is not None:
         rb.append_transform(StageRewardTransform(reward, formulation=cfg.reward.formulation))
@@ -425,32 +428,33 @@ def restore_or_load_demos(
 
 # ------------------------------------------------------------------- collect, eval
 def updates_per_round(cfg: DictConfig) -> int:
-    """Agent updates per training round: ``algo.train_every * algo.utd``, at least one.
+    """Agent updates per training round: ``algo.collector.train_every * algo.utd``, at least one.
 
     Examples:
         >>> from omegaconf import OmegaConf
-        >>> updates_per_round(OmegaConf.create({"algo": {"train_every": 64, "utd": 0.5}}))
+        >>> updates_per_round(OmegaConf.create({"algo": {"collector": {"train_every": 64},
+        ...     "utd": 0.5}}))
         32
     """
-    return max(1, int(round(cfg.algo.train_every * cfg.algo.utd)))
+    return max(1, int(round(cfg.algo.collector.train_every * cfg.algo.utd)))
 
 
 def make_collector(cfg: DictConfig, env: EnvBase, agent: Agent, step: int = 0) -> Collector:
-    """A collector of ``algo.train_every`` env steps per batch, up to ``total_steps`` from ``step``.
+    """A collector of ``algo.collector.train_every`` env steps per batch, up to ``total_steps`` from ``step``.
 
-    Random actions until ``algo.learning_starts``; the collector shares the agent's
-    policy module (no copy to sync).
+    Random actions until ``algo.collector.learning_starts``; the collector shares the
+    agent's policy module (no copy to sync).
 
     Examples:
         >>> collector = make_collector(cfg, env, agent, step=state.step)  # doctest: +SKIP
     """
-    algo = cfg.algo
+    schedule = cfg.algo.collector
     return Collector(
         env,
         agent.policy,
-        frames_per_batch=algo.train_every,
-        total_frames=max(cfg.total_steps - step, algo.train_every),
-        init_random_frames=max(0, algo.learning_starts - step),
+        frames_per_batch=schedule.train_every,
+        total_frames=max(cfg.total_steps - step, schedule.train_every),
+        init_random_frames=max(0, schedule.learning_starts - step),
         auto_register_policy_transforms=False,
     )
 

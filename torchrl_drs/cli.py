@@ -14,6 +14,9 @@ Examples:
 from __future__ import annotations
 
 import argparse
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import hydra
 from omegaconf import DictConfig
@@ -28,8 +31,39 @@ def run(cfg: DictConfig) -> float:
     return float(train(cfg).get("eval/success_rate", float("nan")))
 
 
-learn = hydra.main(version_base=None, config_path=CONFIG_PATH, config_name="learn")(run)
-reuse = hydra.main(version_base=None, config_path=CONFIG_PATH, config_name="reuse")(run)
+def exit_on_moved_keys(argv: Sequence[str]) -> None:
+    """Exits with the new key's name when a command-line override names a moved config key.
+
+    Hydra would refuse the override too (the key is gone), without saying where it went.
+
+    Examples:
+        >>> exit_on_moved_keys(["task=navigation_train"])
+        >>> exit_on_moved_keys(["algo.num_envs=8"])
+        Traceback (most recent call last):
+        ...
+        SystemExit: error: config key 'algo.num_envs': expected no value (the key moved to 'algo.collector.num_envs'), got '8'. Set `algo.collector.num_envs=8` instead (conf/algo/ groups the keys by concern).
+    """
+    from torchrl_drs.config import ConfigError, check_overrides
+
+    try:
+        check_overrides(argv)
+    except ConfigError as err:
+        sys.exit(f"error: {err}")
+
+
+def _app(config_name: str) -> Callable[[], Any]:
+    app = hydra.main(version_base=None, config_path=CONFIG_PATH, config_name=config_name)(run)
+
+    def main() -> Any:
+        exit_on_moved_keys(sys.argv[1:])
+        return app()
+
+    main.__doc__ = f"``drs-{config_name}``: the Hydra app over ``conf/{config_name}.yaml``."
+    return main
+
+
+learn = _app("learn")
+reuse = _app("reuse")
 
 
 def demos(argv: list[str] | None = None) -> None:

@@ -2,18 +2,57 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from torchrl_drs.reward import FORMULATIONS
 
-__all__ = ["LEARNED", "ConfigError", "config_error", "require_project_target", "validate_config"]
+__all__ = [
+    "LEARNED",
+    "MOVED_KEYS",
+    "ConfigError",
+    "check_overrides",
+    "config_error",
+    "require_project_target",
+    "validate_config",
+]
 
 #: Rewards that come from a learned discriminator (trained when phase=learn,
 #: loaded from ``reward.checkpoint`` when phase=reuse).
 LEARNED = ("drs", "sum_tanh")
+
+
+#: Keys of the flat ``algo`` layout -> where they are now (``conf/algo/_off_policy.yaml``):
+#: the agent's constructor arguments, the collector's schedule, the replay buffer.
+MOVED_KEYS: dict[str, str] = {
+    "algo.num_envs": "algo.collector.num_envs",
+    "algo.train_every": "algo.collector.train_every",
+    "algo.learning_starts": "algo.collector.learning_starts",
+    "algo.buffer_size": "algo.replay.buffer_size",
+    "algo.batch_size": "algo.replay.batch_size",
+    **{
+        f"algo.{key}": f"algo.agent.{key}"
+        for key in (
+            "hidden",
+            "depth",
+            "gamma",
+            "tau",
+            "lr",
+            "log_std_min",
+            "log_std_max",
+            "autocast",
+            "eps_init",
+            "eps_end",
+            "eps_steps",
+            "loss_function",
+        )
+    },
+}
+
+_ABSENT = object()
 
 
 class ConfigError(ValueError):
@@ -48,6 +87,87 @@ def require_project_target(key: str, target: Any, example: str) -> None:
         )
 
 
+def _moved_key_error(key: str, value: Any) -> ConfigError:
+    new = MOVED_KEYS[key]
+    return config_error(
+        key,
+        value,
+        f"no value (the key moved to {new!r})",
+        f"Set `{new}={value}` instead (conf/algo/ groups the keys by concern).",
+    )
+
+
+def check_overrides(overrides: Iterable[str]) -> None:
+    """Refuses command-line overrides of a moved key (:data:`MOVED_KEYS`), naming its new key.
+
+    Hydra refuses them too, since the key no longer exists, but without saying where it went.
+
+    Examples:
+        >>> check_overrides(["task=navigation_train", "algo.collector.num_envs=8"])
+        >>> check_overrides(["algo.num_envs=8"])
+        Traceback (most recent call last):
+        ...
+        torchrl_drs.config.ConfigError: config key 'algo.num_envs': expected no value (the key moved to 'algo.collector.num_envs'), got '8'. Set `algo.collector.num_envs=8` instead (conf/algo/ groups the keys by concern).
+    """
+    for override in overrides:
+        if override.startswith("-") or "=" not in override:  # flags (-m, --cfg ...)
+            continue
+        key, value = override.split("=", 1)
+        key = key.lstrip("+~")
+        if key in MOVED_KEYS:
+            raise _moved_key_error(key, value)
+
+
+def _check_algo(cfg: DictConfig) -> None:
+    """``algo``: the agent's target and numbers, the collector's schedule, the replay buffer."""
+    for key in MOVED_KEYS:  # e.g. +algo.num_envs=8, or an algo config in the old flat layout
+        value = OmegaConf.select(cfg, key, default=_ABSENT)
+        if value is not _ABSENT:
+            raise _moved_key_error(key, value)
+    for section in ("agent", "collector", "replay"):
+        if not isinstance(cfg.algo.get(section), DictConfig):
+            raise config_error(
+                f"algo.{section}",
+                cfg.algo.get(section),
+                "a config section",
+                "Start an algo config from conf/algo/_off_policy.yaml (defaults list).",
+            )
+    agent, collector = cfg.algo.agent, cfg.algo.collector
+    require_project_target(
+        "algo.agent._target_", agent.get("_target_"), "torchrl_drs.agents.SACAgent"
+    )
+    positive_ints = [
+        "algo.collector.num_envs",
+        "algo.collector.train_every",
+        "algo.replay.batch_size",
+        *(f"algo.agent.{k}" for k in ("hidden", "depth") if k in agent),
+    ]
+    for key in positive_ints:
+        v = OmegaConf.select(cfg, key)
+        if not isinstance(v, int) or v <= 0:
+            raise config_error(key, v, "a positive integer")
+    if collector.train_every % collector.num_envs:
+        raise config_error(
+            "algo.collector.train_every",
+            collector.train_every,
+            f"a multiple of algo.collector.num_envs={collector.num_envs}",
+            "Each training round collects the same number of steps from every env.",
+        )
+    positive = ["algo.utd", *(f"algo.agent.{k}" for k in ("gamma", "tau", "lr") if k in agent)]
+    for key in positive:
+        v = OmegaConf.select(cfg, key)
+        if not isinstance(v, (int, float)) or v <= 0:
+            raise config_error(key, v, "a positive number")
+    v = collector.get("learning_starts")
+    if not isinstance(v, int) or v < 0:
+        raise config_error("algo.collector.learning_starts", v, "an integer >= 0")
+    v = cfg.algo.get("eps_fraction")
+    if v is not None and (not isinstance(v, (int, float)) or not 0 < v <= 1):
+        raise config_error(
+            "algo.eps_fraction", v, "a number in (0, 1] or null", "Or set algo.agent.eps_steps."
+        )
+
+
 def validate_config(cfg: DictConfig) -> None:
     """Fails before any training on a config that cannot work, naming the key.
 
@@ -59,6 +179,12 @@ def validate_config(cfg: DictConfig) -> None:
         ...
         torchrl_drs.config.ConfigError: config key 'total_steps': expected a positive integer, got -1.
     """
+    missing = OmegaConf.missing_keys(cfg)
+    if missing:
+        key = sorted(missing)[0]
+        raise config_error(
+            key, "???", "a value", f"Set it, e.g. `{key}=...` (missing: {sorted(missing)})."
+        )
     if cfg.get("phase") not in ("learn", "reuse"):
         raise config_error("phase", cfg.get("phase"), "'learn' or 'reuse'")
     for key in ("total_steps",):
@@ -70,24 +196,8 @@ def validate_config(cfg: DictConfig) -> None:
             raise config_error(
                 key, None, "a config group", f"Pick one, e.g. `{key}=...` (see conf/{key}/)."
             )
-    algo, reward = cfg.algo, cfg.reward
-    for key in ("num_envs", "batch_size", "train_every", "hidden", "depth"):
-        v = algo.get(key)
-        if not isinstance(v, int) or v <= 0:
-            raise config_error(f"algo.{key}", v, "a positive integer")
-    if algo.train_every % algo.num_envs:
-        raise config_error(
-            "algo.train_every",
-            algo.train_every,
-            f"a multiple of algo.num_envs={algo.num_envs}",
-            "Each training round collects the same number of steps from every env.",
-        )
-    for key in ("utd", "gamma", "tau", "lr"):
-        v = algo.get(key)
-        if not isinstance(v, (int, float)) or v <= 0:
-            raise config_error(f"algo.{key}", v, "a positive number")
-    if not isinstance(algo.get("learning_starts"), int) or algo.learning_starts < 0:
-        raise config_error("algo.learning_starts", algo.get("learning_starts"), "an integer >= 0")
+    _check_algo(cfg)
+    reward = cfg.reward
     formulation = reward.get("formulation")
     if formulation is not None and formulation not in FORMULATIONS:
         raise config_error(

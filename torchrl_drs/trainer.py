@@ -369,7 +369,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
     torch.manual_seed(cfg.seed)
 
     # the build order is the order of draws from torch's RNG: part of a seeded run
-    env = make_env(cfg, cfg.algo.num_envs, seed=cfg.seed)
+    env = make_env(cfg, cfg.algo.collector.num_envs, seed=cfg.seed)
     reward = make_reward(cfg, env, device)
     agent = make_agent(
         cfg.algo, observation_dim(env), env.action_spec_unbatched, device, cfg.total_steps
@@ -390,14 +390,14 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
         print(f"[drs] nothing to do: the run already reached total_steps={cfg.total_steps}")
     collector = make_collector(cfg, env, agent, state.step)
     n_updates, log_every = updates_per_round(cfg), int(cfg.get("log_every", 10_000))
-    window = LoggingWindow(cfg.algo.num_envs, stage_names(cfg), state.step)
+    window = LoggingWindow(cfg.algo.collector.num_envs, stage_names(cfg), state.step)
     bar, last = _progress_bar(cfg, state), {}
 
     try:
         with _sigterm_flag() as sigterm:
             for batch in timed("collect", collector) if state.step < cfg.total_steps else ():
                 store_batch(batch, state, agent, replay_buffer, window, learning)
-                if state.step >= cfg.algo.learning_starts:
+                if state.step >= cfg.algo.collector.learning_starts:
                     update_round(agent, replay_buffer, n_updates, state, window, learning)
                 collector.update_policy_weights_()
                 bar.update(batch.numel())

@@ -6,10 +6,13 @@ defaults:
   - sac
   - _self_
 name: sac
-num_envs: 128
-hidden: 128
-depth: 2
-batch_size: 256
-train_every: 128         # env steps (all envs) per training round
+agent:
+  hidden: 128
+  depth: 2
+collector:
+  num_envs: 128
+  train_every: 128
+  learning_starts: 4096
+replay:
+  batch_size: 256
 utd: 0.0625              # 8 updates per round
-learning_starts: 4096

@@ -1,4 +1,4 @@
-"""Agents (the paper architectures) built from torchrl parts, and a config-driven builder."""
+"""Agents (the paper architectures) built from torchrl parts, their interface, and the config builder."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from torchrl.data import TensorSpec
 from torchrl_drs.agents.dqn import DQNAgent
 from torchrl_drs.agents.sac import SACAgent, TanhLogStd
 
-__all__ = ["AGENTS", "Agent", "DQNAgent", "SACAgent", "TanhLogStd", "make_agent"]
+__all__ = ["Agent", "DQNAgent", "SACAgent", "TanhLogStd", "make_agent"]
 
 
 @runtime_checkable
@@ -54,29 +54,6 @@ class Agent(Protocol):
         ...
 
 
-#: algo.name -> agent class, and the config keys each one takes.
-AGENTS: dict[str, tuple[type, tuple[str, ...]]] = {
-    "sac": (
-        SACAgent,
-        ("hidden", "depth", "gamma", "tau", "lr", "log_std_min", "log_std_max", "autocast"),
-    ),
-    "dqn": (
-        DQNAgent,
-        (
-            "hidden",
-            "depth",
-            "gamma",
-            "tau",
-            "lr",
-            "eps_init",
-            "eps_end",
-            "eps_steps",
-            "loss_function",
-        ),
-    ),
-}
-
-
 def make_agent(
     algo: Any,
     observation_dim: int,
@@ -84,26 +61,42 @@ def make_agent(
     device: str | torch.device = "cpu",
     total_steps: int | None = None,
 ) -> Agent:
-    """Builds the agent an ``algo`` config names (``algo.name`` in :data:`AGENTS`).
+    """Instantiates the agent ``algo.agent`` names (its ``_target_``) for an env, on ``device``.
 
-    With ``total_steps``, ``algo.eps_fraction`` (when set and ``algo.eps_steps`` is
-    null) gives ``eps_steps = eps_fraction * total_steps``.
+    ``hydra.utils.instantiate`` builds ``algo.agent`` with the env's
+    ``observation_dim`` and ``action_spec`` and the ``device`` added; entries set to
+    null are left to the class's defaults. Only ``torchrl_drs.`` targets are built.
+    With ``total_steps``, ``algo.eps_fraction`` (when set and ``algo.agent.eps_steps``
+    is null) gives ``eps_steps = max(1, eps_fraction * total_steps)``.
 
     Examples:
-        >>> from torchrl.data import Bounded
-        >>> agent = make_agent({"name": "sac", "hidden": 8, "depth": 1}, 3, Bounded(-1.0, 1.0, shape=(2,)))
-        >>> type(agent).__name__
+        >>> from torchrl.data import Bounded, OneHot
+        >>> sac = {"agent": {"_target_": "torchrl_drs.agents.SACAgent", "hidden": 8, "depth": 1}}
+        >>> type(make_agent(sac, 3, Bounded(-1.0, 1.0, shape=(2,)))).__name__
         'SACAgent'
+        >>> dqn = {"agent": {"_target_": "torchrl_drs.agents.DQNAgent", "eps_steps": None},
+        ...     "eps_fraction": 0.3}
+        >>> make_agent(dqn, 3, OneHot(5), total_steps=1000).eps_steps
+        300
     """
-    name = algo.get("name")
-    if name not in AGENTS:
-        raise ValueError(f"config key 'algo.name': expected one of {sorted(AGENTS)}, got {name!r}.")
-    cls, keys = AGENTS[name]
-    kwargs = {k: algo[k] for k in keys if algo.get(k) is not None}
-    if (
-        total_steps is not None
-        and algo.get("eps_fraction") is not None
-        and algo.get("eps_steps") is None
-    ):
-        kwargs["eps_steps"] = max(1, int(algo["eps_fraction"] * total_steps))
-    return cls(observation_dim, action_spec, device=device, **kwargs)
+    from hydra.utils import instantiate
+
+    from torchrl_drs.config import require_project_target
+
+    spec = algo["agent"]
+    require_project_target(
+        "algo.agent._target_", spec.get("_target_"), "torchrl_drs.agents.SACAgent"
+    )
+    kwargs = {k: v for k, v in spec.items() if v is not None}
+    eps_fraction = algo.get("eps_fraction")
+    if total_steps is not None and eps_fraction is not None and spec.get("eps_steps") is None:
+        kwargs["eps_steps"] = max(1, int(eps_fraction * total_steps))
+    build = instantiate(kwargs, _partial_=True)  # the env's objects are no config values
+    agent = build(observation_dim=observation_dim, action_spec=action_spec, device=device)
+    if not isinstance(agent, Agent):
+        raise TypeError(
+            f"algo.agent._target_={spec['_target_']!r} built a {type(agent).__name__}, which "
+            "lacks the torchrl_drs.agents.Agent interface (policy, update, set_env_steps, "
+            "checkpoint_components)."
+        )
+    return agent

@@ -101,7 +101,7 @@ class SACAgent(nn.Module):
         super().__init__()
         device = torch.device(device)
         if autocast not in (None, "bf16"):
-            raise ValueError(f"algo.autocast: expected null or 'bf16', got {autocast!r}.")
+            raise ValueError(f"algo.agent.autocast: expected null or 'bf16', got {autocast!r}.")
         self._autocast = autocast is not None
         self._device_type = device.type
         action_dim = action_spec.shape[-1]
