@@ -89,8 +89,8 @@ class NonFiniteError(FloatingPointError):
     """NaN or inf in observations or losses; the run stopped after a checkpoint."""
 
 
-class _NonFiniteStop(Exception):
-    """Raised inside the loop on a non-finite value; ``train`` checkpoints, then raises NonFiniteError."""
+class _NonFiniteStop(NonFiniteError):
+    """Raised inside the loop on a non-finite value; ``train`` checkpoints, then raises a NonFiniteError that says where."""
 
     def __init__(self, what: str, reason: str, hint: str = "") -> None:
         super().__init__(what)
@@ -103,9 +103,12 @@ class RunState:
     Examples:
         >>> state = RunState()
         >>> state.step = 128
-        >>> RunState().load_state_dict(state.state_dict())
         >>> state.state_dict()
         {'step': 128, 'next_log': 0, 'next_eval': 0, 'updates': 0, 'resumes': 0}
+        >>> restored = RunState()
+        >>> restored.load_state_dict(state.state_dict())
+        >>> restored.step
+        128
     """
 
     def __init__(self) -> None:
@@ -138,8 +141,9 @@ def store_batch(
 ) -> None:
     """Counts a collector batch ``[N, T]`` and stores it: replay buffer, episode tracking, stage buffers.
 
-    Timed as the ``replay_extend``, ``logging`` and ``stage_routing`` phases. A
-    non-finite observation stops the run (``train`` checkpoints the last good state).
+    Timed as the ``replay_extend``, ``logging`` and ``stage_routing`` phases. Raises
+    :class:`NonFiniteError` on a non-finite observation (``train`` checkpoints the
+    last good state first).
 
     Examples:
         >>> from tensordict import TensorDict
@@ -165,10 +169,8 @@ def store_batch(
     agent.set_env_steps(state.step)
     with timeit("replay_extend"):
         replay_buffer.extend(batch.reshape(-1))
-    with timeit("logging"):
-        window.episodes.update(
-            batch
-        )  # the env's own reward (a learned one is applied at sample time)
+    with timeit("logging"):  # the env's own reward (a learned one is applied at sample time)
+        window.episodes.update(batch)
     if learning is not None:
         with timeit("stage_routing"):
             learning.route(batch)
@@ -187,8 +189,8 @@ def update_round(
     Records in ``window`` the sampled (training) reward of every update, the active
     heads' accuracies of every discriminator step and the last update's
     :data:`LOSS_KEYS`. Timed as the ``replay_sample``, ``agent_update`` and
-    ``disc_step`` phases. A non-finite loss stops the run (``train`` checkpoints the
-    last good state first).
+    ``disc_step`` phases. Raises :class:`NonFiniteError` on a non-finite loss, before
+    stepping (``train`` checkpoints the last good state first).
 
     Examples:
         >>> from tensordict import TensorDict
@@ -424,16 +426,16 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
         else _finish(cfg, run_dir, checkpointer, state, evaluation, metrics_csv, learning)
     )
     _print_summary(cfg, run_dir, state, window.clock, final, stopped=sigterm["set"])
-    for e in (env, evaluation.env if evaluation is not None else None):
-        if e is not None:
-            e.close()
+    env.close()
+    if evaluation is not None:
+        evaluation.env.close()
     return {**last, **final, "step": float(state.step)}
 
 
 def _finish(
     cfg: DictConfig,
     run_dir: Path,
-    checkpointer: Any,
+    checkpointer: RunCheckpointer,
     state: RunState,
     evaluation: Evaluation | None,
     metrics_csv: MetricsCSV,
