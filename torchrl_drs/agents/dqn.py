@@ -37,7 +37,7 @@ class DQNAgent(nn.Module):
         eps_steps (int): env steps of the linear decay. Defaults to ``100_000``.
         loss_function (str): ``"l2"`` (default) or ``"smooth_l1"``. The DrS reward's
             constant offset makes Q-values large and negative; a prototype stalled with
-            the Huber loss (FINDINGS.md), hence squared error.
+            the Huber loss (docs/findings.md §1), hence squared error.
         device: where the networks live.
 
     Examples:
