@@ -68,8 +68,8 @@ class TaskFamily:
             (``task.env._target_``). Defaults to :class:`~torchrl_drs.envs.ManiSkillEnv`.
         env_id (str, optional): the ManiSkill3 env id (``None`` for pure-torch envs).
         control_mode (str, optional): the ManiSkill robot control mode.
-        split_option (str): the env keyword that selects training or test tasks.
-            Defaults to ``"split"``.
+        split_option (str, optional): the env keyword that selects training or test tasks.
+            Defaults to ``"split"``; ``None`` for an env with no such keyword (one split).
         splits (Mapping[str, str]): ``"train"`` / ``"test"`` -> its value.
         asset_option (str, optional): the env keyword choosing the model set
             (e.g. ``"objects"``).
@@ -104,7 +104,7 @@ class TaskFamily:
     env_target: str = "torchrl_drs.envs.ManiSkillEnv"
     env_id: str | None = None
     control_mode: str | None = None
-    split_option: str = "split"
+    split_option: str | None = "split"
     splits: Mapping[str, str] = field(
         default_factory=lambda: MappingProxyType({"train": "train", "test": "test"})
     )
@@ -194,7 +194,8 @@ class TaskFamily:
                     f"{self.name} demos: the scripted policy needs {' or '.join(self.demo_assets)} "
                     f"{self.asset_option} (it reads each design), got {self.asset_option}={value!r}."
                 )
-        env_kwargs[self.split_option] = self.splits[split]
+        if self.split_option is not None:
+            env_kwargs[self.split_option] = self.splits[split]
         common = dict(seed=seed, max_attempts=max_attempts, verbose=verbose)
         if self.demo_writer is not None:
             return self.demo_writer(num, out, **common, **env_kwargs)

@@ -6,6 +6,12 @@ robot static). Panda, ``pd_ee_delta_pos``, horizon 100, state observations (42
 features + the 2 indicator columns). One cube shape, so there is no test split: it
 is the quick calibration task of the pick-and-place family, not a transfer benchmark.
 
+Demos: the pick-and-place family's scripted grasp-and-place
+(:func:`torchrl_drs.envs.maniskill.tasks.pick_place.scripted_action`, which grasps
+PickCube's ``cube``), imported only when a demo is recorded, so this module stays light::
+
+    drs-demos pick_cube --num 20 --out demos/pick_cube.h5
+
 Examples:
     >>> from torchrl_drs.envs import get_family
     >>> get_family("pick_cube").info_keys
@@ -14,9 +20,23 @@ Examples:
 
 from __future__ import annotations
 
+from typing import Any
+
 from torchrl_drs.envs.family import TaskFamily, register_family
 
-__all__ = ["FAMILY"]
+__all__ = ["FAMILY", "scripted_action"]
+
+
+def scripted_action(base: Any, phase: Any) -> Any:
+    """The pick-and-place family's scripted grasp-and-place, on PickCube-v1's cube.
+
+    See :func:`torchrl_drs.envs.maniskill.tasks.pick_place.scripted_action` (imported
+    here, on first call: it imports ManiSkill).
+    """
+    from torchrl_drs.envs.maniskill.tasks.pick_place import scripted_action as pick_place_action
+
+    return pick_place_action(base, phase)
+
 
 #: The family, declared once (see :class:`~torchrl_drs.envs.family.TaskFamily`).
 FAMILY = register_family(
@@ -27,7 +47,9 @@ FAMILY = register_family(
         horizon=100,
         env_id="PickCube-v1",
         control_mode="pd_ee_delta_pos",
+        split_option=None,  # PickCube-v1 takes no split keyword: one cube, training only
         splits={"train": "train"},
+        scripted_policy=scripted_action,
         description="ManiSkill3's PickCube-v1: pick a cube, place it at a goal; Panda",
     )
 )

@@ -310,7 +310,9 @@ def scripted_action(base: Any, phase: np.ndarray) -> tuple[torch.Tensor, np.ndar
 
     Phases: 0 move above the object, 1 descend, 2 close the gripper, 3 carry the object
     to the goal, 4 hold still there. ``base`` is the unwrapped ManiSkill env; it reads
-    privileged state (object, goal and gripper positions), as a demonstrator may.
+    privileged state (object, goal and gripper positions), as a demonstrator may. The
+    object is ``base.obj`` (:class:`PickSingleObjectEnv`, ManiSkill's PickSingleYCB), else
+    ``base.cube`` (ManiSkill's PickCube-v1, the ``pick_cube`` family).
 
     Returns:
         the action ``[1, 4]`` and the next phase.
@@ -319,10 +321,11 @@ def scripted_action(base: Any, phase: np.ndarray) -> tuple[torch.Tensor, np.ndar
         >>> import gymnasium as gym
         >>> env = gym.make(ENV_ID, num_envs=1, control_mode="pd_ee_delta_pos", num_objects=4)  # doctest: +SKIP
     """
+    target_obj = base.obj if hasattr(base, "obj") else base.cube
     tcp = base.agent.tcp.pose.p[0].numpy()
-    obj = base.obj.pose.p[0].numpy()
+    obj = target_obj.pose.p[0].numpy()
     goal = base.goal_site.pose.p[0].numpy()
-    grasped = bool(base.agent.is_grasping(base.obj)[0])
+    grasped = bool(base.agent.is_grasping(target_obj)[0])
     p = int(phase)
     grip, target = 1.0, tcp
     if p >= 3 and not grasped:  # dropped it: start again
