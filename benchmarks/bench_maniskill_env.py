@@ -13,7 +13,11 @@ time are both reported.
   ``--raw-unseeded`` resets without a seed instead (ManiSkill's seeded reset costs
   about 1 ms more, but the loops then simulate different episodes).
 - raw, GPU simulation: one ``gym.make(..., num_envs=N)`` env in ManiSkill's own
-  ``ManiSkillVectorEnv`` (auto-reset).
+  ``ManiSkillVectorEnv`` (auto-reset: done scenes reset inside its ``step``), stepped
+  with the same pre-drawn actions, which are put on the GPU once, before any timing.
+  Both loops then run asynchronous GPU work: every timed block starts and ends with
+  ``torch.cuda.synchronize()``, and the verdict uses wall time (this process's CPU
+  time says little about GPU work).
 - adapter: ``ManiSkillEnv`` driven by ``step_and_maybe_reset`` (what torchrl's
   collectors and ``rollout`` do), seeded resets included.
 - ``--workers``: also ``torchrl.envs.ParallelEnv`` of ``num_envs`` worker processes,
@@ -22,6 +26,8 @@ time are both reported.
 Usage (about 1.5 minutes on 2 cores with ``--workers``)::
 
     OMP_NUM_THREADS=1 python benchmarks/bench_maniskill_env.py --workers
+    # GPU simulation (scripts/gpu_check.sh runs these); not yet run on a GPU by this project
+    python benchmarks/bench_maniskill_env.py --sim-backend physx_cuda --num-envs 4096 --rounds 10
 """
 
 from __future__ import annotations
@@ -102,11 +108,19 @@ def _torchrl_runner(env):
     return run, env.close
 
 
+def _sync() -> None:
+    """Waits for the queued GPU work (a no-op without CUDA), so timers read finished work."""
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        torch.cuda.synchronize()
+
+
 def _time(run, actions: torch.Tensor) -> tuple[float, float]:
-    """(wall seconds, this process's CPU seconds) of one block."""
+    """(wall seconds, this process's CPU seconds) of one block, GPU work included."""
     gc.collect()
+    _sync()
     t0, c0 = time.perf_counter(), time.process_time()
     run(actions)
+    _sync()
     return time.perf_counter() - t0, time.process_time() - c0
 
 
@@ -119,6 +133,7 @@ def _compare(name_a, run_a, name_b, run_b, actions, rounds, num_envs, cpu_time=T
     """Alternates blocks of ``run_a`` and ``run_b``; prints env-steps/s and b/a ratios."""
     run_a(actions[:20])  # warm up
     run_b(actions[:20])
+    _sync()
     wall = {name_a: [], name_b: []}
     cpu = {name_a: [], name_b: []}
     for _ in range(rounds):
@@ -185,6 +200,8 @@ def main() -> None:
     g = torch.Generator().manual_seed(0)
     dim = adapter.action_spec.shape[-1]
     actions = torch.rand(args.steps, args.num_envs, dim, generator=g) * 2 - 1
+    if gpu:  # once, before timing: neither loop pays a host-to-device copy of its actions
+        actions = actions.to(adapter.device)
 
     same = not (gpu or args.raw_unseeded)
     raw_run, raw_close = _raw_runner(args.env_id, args.num_envs, gpu, args.obs_mode, 0, same)
@@ -194,11 +211,13 @@ def main() -> None:
     if same:  # the two loops did the same simulation work
         identical = torch.equal(raw_run.observation(), ad_run.observation())
         print(f"  same final observations in both loops: {identical}")
-    best = res["cpu, best blocks"]
+    clock = "wall" if gpu else "cpu"  # GPU work is not this process's CPU time
+    best = res[f"{clock}, best blocks"]
     verdict = "meets" if best >= 0.95 else "MISSES"
     print(
-        f"  -> adapter/raw = {best:.3f} (CPU time, best blocks; median of paired rounds "
-        f"{res['cpu']:.3f}): {verdict} the >= 0.95 goal"
+        f"  -> adapter/raw = {best:.3f} ({clock} time, best blocks; median of paired rounds "
+        f"{res[clock]:.3f}; {args.num_envs} envs, {adapter.sim_backend}): {verdict} the "
+        ">= 0.95 goal"
     )
     raw_close()
 
