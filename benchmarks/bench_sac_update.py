@@ -36,7 +36,7 @@ Levers (``--levers``) are extra rows named ``BASE+MOD+MOD...``, BASE ``ours`` or
   per-parameter for-loop, neither foreach nor fused);
 - ``novmap`` (ours): ``SACLoss(..., deactivate_vmap=True)``, the twin critics looped
   instead of vmapped (built by wrapping ``SACLoss`` at construction, source untouched);
-- ``bf16``: the update under ``torch.autocast("cpu", dtype=torch.bfloat16)`` (speed only:
+- ``bf16``: the update under ``torch.autocast(<device type>, dtype=torch.bfloat16)`` (speed only:
   whether bf16 learns as well is not checked here).
 
 ``--levers all`` runs every lever alone, then the combinations ``ours+novmap+fused``
@@ -47,9 +47,16 @@ compiled update) or its losses are not finite.
 A component table (always printed) times the sampling alone: ``rb.sample()`` vs
 ``torch.randint`` indexing.
 
+``--device cuda`` builds every variant, its replay storage and its data on the GPU
+(the paper's sizes are the defaults: batch 1024, 3x256); every timed block then starts
+and ends with ``torch.cuda.synchronize()``, so the timers read finished GPU work, and
+``bf16`` autocasts on ``cuda``. ``scripts/gpu_check.sh`` runs it; this project has not
+yet run it on a GPU.
+
 Usage::
 
     OMP_NUM_THREADS=1 python benchmarks/bench_sac_update.py                 # ours vs plain, ~1 min
+    python benchmarks/bench_sac_update.py --device cuda                     # the same on the GPU
     OMP_NUM_THREADS=1 python benchmarks/bench_sac_update.py --levers all    # + every lever, ~10 min
     OMP_NUM_THREADS=1 python benchmarks/bench_sac_update.py --levers ours+novmap,ours+fused
 
@@ -62,6 +69,7 @@ import argparse
 import contextlib
 import functools
 import gc
+import math
 import os
 import platform
 import statistics
@@ -82,7 +90,7 @@ MODIFIERS = {
     "compile-loss": "ours only: agent.loss.compile() (loss forward + backward; optimizers eager)",
     "fused": "Adam(fused=True) for every optimizer",
     "novmap": "ours only: SACLoss(deactivate_vmap=True), the twin critics looped",
-    "bf16": "the update under torch.autocast('cpu', dtype=torch.bfloat16)",
+    "bf16": "the update under torch.autocast(<device type>, dtype=torch.bfloat16)",
 }
 #: What --levers all runs: each lever alone, then the promising combinations.
 LEVERS = (
@@ -119,15 +127,16 @@ def parse_variant(name: str) -> tuple[str, set[str]]:
 
 
 # --------------------------------------------------------------------------- data
-def random_transitions(n: int, seed: int) -> dict[str, torch.Tensor]:
-    g = torch.Generator().manual_seed(seed)
-    return {
+def random_transitions(n: int, seed: int, device: str = "cpu") -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)  # drawn on the CPU: the same data on every device
+    data = {
         "obs": torch.randn(n, OBS_DIM, generator=g),
         "action": torch.rand(n, ACT_DIM, generator=g) * 2 - 1,
         "reward": torch.randn(n, 1, generator=g),
         "next_obs": torch.randn(n, OBS_DIM, generator=g),
         "terminated": torch.rand(n, 1, generator=g) < 0.01,
     }
+    return {k: v.to(device) for k, v in data.items()}
 
 
 def make_torchrl_buffer(data: dict[str, torch.Tensor], batch_size: int):
@@ -135,7 +144,10 @@ def make_torchrl_buffer(data: dict[str, torch.Tensor], batch_size: int):
     from torchrl.data import LazyTensorStorage, ReplayBuffer
 
     n = data["obs"].shape[0]
-    rb = ReplayBuffer(storage=LazyTensorStorage(n), batch_size=batch_size)
+    device = data[
+        "obs"
+    ].device  # the storage lives where the data does (the GPU with --device cuda)
+    rb = ReplayBuffer(storage=LazyTensorStorage(n, device=device), batch_size=batch_size)
     rb.extend(
         TensorDict(
             observation=data["obs"],
@@ -180,11 +192,7 @@ class PlainActor(nn.Module):
         std = log_std.exp()
         x = mean + std * torch.randn_like(mean)  # rsample
         y = torch.tanh(x)
-        log_prob = (
-            -((x - mean) ** 2) / (2 * std**2)
-            - log_std
-            - 0.5 * torch.log(torch.tensor(2 * torch.pi))
-        )
+        log_prob = -((x - mean) ** 2) / (2 * std**2) - log_std - 0.5 * math.log(2 * math.pi)
         log_prob = (log_prob - torch.log(1 - y.pow(2) + 1e-6)).sum(-1, keepdim=True)
         return y, log_prob
 
@@ -202,10 +210,10 @@ class PlainSAC:
     """A hand-written SAC update in the CleanRL style (actor and critics updated every step)."""
 
     def __init__(self, args: argparse.Namespace, fused: bool = False) -> None:
-        h, d = args.hidden, args.depth
-        self.actor = PlainActor(h, d, -5.0, 2.0)
-        self.qf1, self.qf2 = PlainQ(h, d), PlainQ(h, d)
-        self.qf1_t, self.qf2_t = PlainQ(h, d), PlainQ(h, d)
+        h, d, device = args.hidden, args.depth, torch.device(args.device)
+        self.actor = PlainActor(h, d, -5.0, 2.0).to(device)
+        self.qf1, self.qf2 = PlainQ(h, d).to(device), PlainQ(h, d).to(device)
+        self.qf1_t, self.qf2_t = PlainQ(h, d).to(device), PlainQ(h, d).to(device)
         self.qf1_t.load_state_dict(self.qf1.state_dict())
         self.qf2_t.load_state_dict(self.qf2.state_dict())
         for p in [*self.qf1_t.parameters(), *self.qf2_t.parameters()]:
@@ -214,7 +222,7 @@ class PlainSAC:
         self.t_params = [*self.qf1_t.parameters(), *self.qf2_t.parameters()]
         self.q_opt = torch.optim.Adam(self.q_params, lr=3e-4, fused=fused)
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=3e-4, fused=fused)
-        self.log_alpha = torch.zeros(1, requires_grad=True)  # alpha_init 1.0, like ours
+        self.log_alpha = torch.zeros(1, device=device, requires_grad=True)  # alpha_init 1.0
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=3e-4, fused=fused)
         self.target_entropy = -float(ACT_DIM)
         self.gamma, self.tau = 0.8, 0.005
@@ -268,7 +276,9 @@ def _build_ours(args: argparse.Namespace, *, novmap: bool = False, fused: bool =
     from torchrl_drs.agents import SACAgent
 
     spec = Bounded(-1.0, 1.0, shape=(ACT_DIM,))
-    kw = dict(hidden=args.hidden, depth=args.depth, gamma=0.8, tau=0.005, lr=3e-4)
+    kw = dict(
+        hidden=args.hidden, depth=args.depth, gamma=0.8, tau=0.005, lr=3e-4, device=args.device
+    )
     if novmap:  # construct SACLoss with deactivate_vmap=True without touching the source
         orig = sac_mod.SACLoss
         sac_mod.SACLoss = functools.partial(orig, deactivate_vmap=True)
@@ -305,7 +315,7 @@ def make_variant(
     torch.manual_seed(args.seed)
     base, mods = parse_variant(name)
     amp = (
-        functools.partial(torch.autocast, "cpu", dtype=torch.bfloat16)
+        functools.partial(torch.autocast, torch.device(args.device).type, dtype=torch.bfloat16)
         if "bf16" in mods
         else contextlib.nullcontext
     )
@@ -341,8 +351,10 @@ def make_variant(
         data["terminated"],
     )
 
+    device = obs.device
+
     def step():
-        idx = torch.randint(0, n, (b,))
+        idx = torch.randint(0, n, (b,), device=device)
         with amp():
             return update(obs[idx], act[idx], rew[idx], nobs[idx], term[idx])
 
@@ -350,11 +362,19 @@ def make_variant(
 
 
 # ------------------------------------------------------------------ timing
+def _sync() -> None:
+    """Waits for the queued GPU work (a no-op without CUDA), so timers read finished work."""
+    if torch.cuda.is_available() and torch.cuda.is_initialized():
+        torch.cuda.synchronize()
+
+
 def _block(step: Callable[[], object], n: int) -> float:
     gc.collect()
+    _sync()
     t0 = time.perf_counter()
     for _ in range(n):
         step()
+    _sync()
     return n / (time.perf_counter() - t0)
 
 
@@ -364,8 +384,10 @@ def _time_sampling(rb, data, batch_size: int, rounds: int, n: int = 200) -> None
     def torchrl_sample():
         rb.sample()
 
+    device = data["obs"].device
+
     def plain_sample():
-        idx = torch.randint(0, size, (batch_size,))
+        idx = torch.randint(0, size, (batch_size,), device=device)
         for k in ("obs", "action", "reward", "next_obs", "terminated"):
             data[k][idx]
 
@@ -401,7 +423,13 @@ def main() -> None:
         "--threads", type=int, default=None, help="torch threads (default: torch's)"
     )
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--device", default="cpu", help="cpu | cuda[:N]: where every variant builds and runs"
+    )
     args = parser.parse_args()
+    device = torch.device(args.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        parser.error(f"--device {args.device}: torch sees no CUDA device here")
 
     if args.threads is not None:
         torch.set_num_threads(args.threads)
@@ -416,14 +444,15 @@ def main() -> None:
     print(
         f"machine: {platform.processor() or platform.machine()}, os.cpu_count()={os.cpu_count()}, "
         f"torch threads={torch.get_num_threads()}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
-        f"torch {torch.__version__}"
+        f"torch {torch.__version__}, device {device}"
+        + (f" ({torch.cuda.get_device_name(device)})" if device.type == "cuda" else "")
     )
     print(
         f"sizes: obs {OBS_DIM}, action {ACT_DIM}, MLPs {args.depth}x{args.hidden} ReLU, "
         f"batch {args.batch_size}, buffer {args.buffer_size}; {args.rounds} rounds x "
         f"{args.updates} updates per variant, order rotating per round"
     )
-    data = random_transitions(args.buffer_size, args.seed)
+    data = random_transitions(args.buffer_size, args.seed, args.device)
     rb = make_torchrl_buffer(data, args.batch_size)
 
     steps: dict[str, Callable[[], object]] = {}
@@ -483,7 +512,8 @@ def main() -> None:
     if r is not None:
         verdict = "meets" if r[0] >= 1.0 else "MISSES"
         print(
-            f"  -> ours/plain = {r[0]:.3f} (quartiles {r[1]:.3f}-{r[2]:.3f}): {verdict} the >= 1.0 goal"
+            f"  -> ours/plain = {r[0]:.3f} (quartiles {r[1]:.3f}-{r[2]:.3f}; device {args.device}, "
+            f"batch {args.batch_size}, {args.depth}x{args.hidden}): {verdict} the >= 1.0 goal"
         )
     if others > 0.25:
         print(
