@@ -17,7 +17,9 @@ time are both reported.
   with the same pre-drawn actions, which are put on the GPU once, before any timing.
   Both loops then run asynchronous GPU work: every timed block starts and ends with
   ``torch.cuda.synchronize()``, and the verdict uses wall time (this process's CPU
-  time says little about GPU work).
+  time says little about GPU work). One full reset of each is also timed: the
+  adapter's are seeded (a ManiSkill seed per scene, for which ManiSkill builds numpy
+  generators of every scene), the vector env's are not.
 - adapter: ``ManiSkillEnv`` driven by ``step_and_maybe_reset`` (what torchrl's
   collectors and ``rollout`` do), seeded resets included.
 - ``--workers``: also ``torchrl.envs.ParallelEnv`` of ``num_envs`` worker processes,
@@ -66,6 +68,7 @@ def _raw_runner(env_id: str, num_envs: int, gpu: bool, obs_mode: str, seed: int,
             for a in actions:
                 env.step(a)
 
+        run.env = env
         return run, env.close
 
     envs = [gym.make(env_id, sim_backend="physx_cpu", **kw) for _ in range(num_envs)]
@@ -122,6 +125,18 @@ def _time(run, actions: torch.Tensor) -> tuple[float, float]:
     run(actions)
     _sync()
     return time.perf_counter() - t0, time.process_time() - c0
+
+
+def _reset_ms(reset, repeats: int = 3) -> float:
+    """Best wall milliseconds of ``repeats`` calls of ``reset()`` (GPU work included)."""
+    times = []
+    for _ in range(repeats):
+        _sync()
+        t0 = time.perf_counter()
+        reset()
+        _sync()
+        times.append(time.perf_counter() - t0)
+    return 1e3 * min(times)
 
 
 def _quartiles(values: list[float]) -> str:
@@ -219,6 +234,14 @@ def main() -> None:
         f"{res[clock]:.3f}; {args.num_envs} envs, {adapter.sim_backend}): {verdict} the "
         ">= 0.95 goal"
     )
+    if gpu:  # where the two loops differ: a full reset, every scene done (each episode here)
+        ad_ms = _reset_ms(adapter.reset)  # seeded: a ManiSkill seed per scene
+        raw_ms = _reset_ms(raw_run.env.reset)  # unseeded, as its auto-reset
+        print(
+            f"  a full reset of all {args.num_envs} scenes (once per {adapter.max_episode_steps}-step "
+            f"episode): adapter {ad_ms:.1f} ms (seeded: ManiSkill seeds numpy generators for "
+            f"every scene), raw {raw_ms:.1f} ms (unseeded)"
+        )
     raw_close()
 
     if args.workers and not gpu:
