@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The GPU check: one command, from the repository root, on a machine with an NVIDIA GPU.
-# About 7-8 minutes on one H100 once the venv exists (the first set-up downloads a CUDA
-# torch and the pinned packages: add their time). Not yet run on a GPU by this project.
+# About 7-8 minutes on one H100 (an estimate) once the venv exists (the first set-up
+# downloads a CUDA torch and the pinned packages: add their time). Not yet run on a GPU
+# by this project.
 #
 #   bash scripts/gpu_check.sh
 #
