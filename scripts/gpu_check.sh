@@ -35,7 +35,7 @@ cd "$(dirname "${BASH_SOURCE[0]}")/.." || exit 1
 
 # The learning run's algo.* overrides, in one place (the algo group's keys may be
 # regrouped): 256 GPU envs, one batched step per training round, 32 SAC updates per round.
-ALGO_OVERRIDES="algo.num_envs=256 algo.train_every=256 algo.utd=0.125 algo.learning_starts=5120"
+ALGO_OVERRIDES="algo.collector.num_envs=256 algo.collector.train_every=256 algo.utd=0.125 algo.collector.learning_starts=5120"
 
 if ! command -v nvidia-smi >/dev/null 2>&1 || ! nvidia-smi -L >/dev/null 2>&1; then
     echo "[gpu-check] no usable NVIDIA GPU here (nvidia-smi is missing or fails): nothing to check."

@@ -38,10 +38,10 @@ needs_cuda = pytest.mark.skipif(
 #: The only algo.* overrides of this file (the algo group's keys may be regrouped):
 #: a small, fast SAC for the resume run.
 ALGO_OVERRIDES = [
-    "algo.num_envs=16",
-    "algo.train_every=64",
-    "algo.batch_size=256",
-    "algo.learning_starts=512",
+    "algo.collector.num_envs=16",
+    "algo.collector.train_every=64",
+    "algo.replay.batch_size=256",
+    "algo.collector.learning_starts=512",
 ]
 
 #: The ManiSkill families' task configs (the pure-torch ones have no simulator).

@@ -36,7 +36,7 @@ def learned(tmp_path_factory, demo_file):
                 f"task={TASK}",
                 "algo=sac_cpu",
                 "total_steps=4096",
-                "algo.learning_starts=1024",
+                "algo.collector.learning_starts=1024",
                 "log_every=2048",
                 "eval.episodes=0",
                 "checkpoint.every=4096",
