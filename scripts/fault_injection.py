@@ -99,10 +99,12 @@ def main() -> int:
     cmd = _run_args(run_dir, args.total_steps, args.every, demos)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONUNBUFFERED": "1"}
     failures: list[str] = []
-    kills, damaged, lost = 0, [], []
+    kills, damaged, lost, detected = 0, [], [], 0
     expected_resume: int | None = None  # the step the next resume must start from
     just_damaged: str | None = None  # the checkpoint the next resume must skip
     for attempt in range(args.kills + 1):
+        # what this attempt's resume must do, from how the previous attempt ended
+        want_resume, want_skipped = expected_resume, just_damaged
         log = (run_dir / f"attempt{attempt}.log").open("w")
         proc = subprocess.Popen(
             [*cmd, *(["resume=true"] if attempt else [])],
@@ -142,8 +144,8 @@ def main() -> int:
                 damaged.append((intact[-1].name, _damage(intact[-1], how, rng)))
                 just_damaged = intact[-1].name
                 expected_resume = _step_of(intact[-2])
-            if expected_resume is not None:
-                lost.append(reached - expected_resume)
+            if expected_resume is not None and just_damaged is None:
+                lost.append(reached - expected_resume)  # (a damaged checkpoint costs one more)
         else:
             proc.wait()
             log.close()
@@ -151,12 +153,14 @@ def main() -> int:
         if attempt:
             match = RESUMED.search(text)
             got = int(match.group(2)) if match else None
-            if got != expected_resume:
+            if got != want_resume:
                 failures.append(
-                    f"attempt {attempt}: resumed at {got}, expected {expected_resume}\n{text[-800:]}"
+                    f"attempt {attempt}: resumed at {got}, expected {want_resume}\n{text[-800:]}"
                 )
-            if just_damaged and not re.search(rf"{just_damaged} is damaged.*skipped", text):
-                failures.append(f"attempt {attempt}: damaged {just_damaged} not reported")
+            if want_skipped and re.search(rf"{want_skipped} is damaged.*skipped", text):
+                detected += 1
+            elif want_skipped:
+                failures.append(f"attempt {attempt}: damaged {want_skipped} not reported")
     final_text = (run_dir / f"attempt{args.kills}.log").read_text()
     if "reward artifact" not in final_text or f"done: {args.total_steps}" not in final_text:
         failures.append(f"the final attempt did not finish:\n{final_text[-1500:]}")
@@ -169,7 +173,7 @@ def main() -> int:
         failures.append(f"a kill lost {worst} env steps > one interval ({args.every}) + a batch")
     print("| figure | value |\n|---|---|")
     print(f"| kills survived (SIGKILL, half timed at a checkpoint write) | {kills} |")
-    print(f"| checkpoints damaged / detected and skipped | {len(damaged)} / {len(damaged)} |")
+    print(f"| checkpoints damaged / detected and skipped | {len(damaged)} / {detected} |")
     print(f"| env steps lost per kill (max, interval {args.every}) | {worst} |")
     print(f"| metrics.csv rows, duplicated steps | {len(steps)}, {len(steps) - len(set(steps))} |")
     for name, what in damaged:

@@ -10,8 +10,9 @@ order in which they draw from torch's global RNG, so it is part of a seeded run)
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass
+import sys
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -25,13 +26,14 @@ from torchrl.envs import EnvBase, TransformedEnv
 
 from torchrl_drs.agents import Agent
 from torchrl_drs.artifact import check_compatible, load_reward, save_reward
-from torchrl_drs.buffers import StageBuffers
+from torchrl_drs.buffers import DEFAULT_CAPACITY, StageBuffers
 from torchrl_drs.config import LEARNED, config_error
 from torchrl_drs.early_stop import HeadEarlyStop
 from torchrl_drs.metrics import Evaluation
 from torchrl_drs.modules import StageDiscriminator
 from torchrl_drs.objectives import DiscriminatorLoss, discriminator_step
 from torchrl_drs.reward import StageRewardTransform
+from torchrl_drs.rundir import write_manifest
 from torchrl_drs.stages import StageIndicatorTransform
 
 __all__ = [
@@ -149,11 +151,31 @@ def make_reward(cfg: DictConfig, env: EnvBase, device: torch.device) -> StageDis
     if cfg.phase == "reuse" and rcfg.formulation in LEARNED:
         disc, meta = load_reward(rcfg.checkpoint, map_location=device)
         check_compatible(meta, env)
-        disc.mark_all_trained()
-        disc.requires_grad_(False)
+        saved = meta.get("formulation")
+        if (
+            saved is not None
+            and saved != rcfg.formulation
+            and not rcfg.get("allow_formulation_mismatch", False)
+        ):
+            raise config_error(
+                "reward.formulation",
+                rcfg.formulation,
+                f"{saved!r}, the formulation {rcfg.checkpoint} was learned with",
+                f"Use reward={saved} (or set reward.allow_formulation_mismatch=true to reuse "
+                "its heads under another formulation on purpose).",
+            )
+        untrained = [k for k in range(disc.n_stages) if not bool(disc.trained[k])]
+        disc.freeze()  # every head done, no gradients; `trained` kept as learned
         print(
-            f"[drs] reusing reward {rcfg.checkpoint} (task family {meta.get('task_family')!r}, K={meta['n_stages']}), frozen"
+            f"[drs] reusing reward {rcfg.checkpoint} (task family {meta.get('task_family')!r}, "
+            f"K={meta['n_stages']}, formulation {saved!r}), frozen"
         )
+        if untrained:
+            print(
+                f"[drs] note: head(s) {untrained} of this reward never trained (no data reached "
+                "them while it was learned): their reward term is 0 (the stage offset alone)",
+                file=sys.stderr,
+            )
         return disc
     hidden = (rcfg.get("disc") or {}).get("hidden", 32)  # unused by fixed formulations
     return StageDiscriminator(observation_dim(env), len(stage_names(cfg)), hidden=hidden).to(device)
@@ -210,6 +232,7 @@ class RewardLearning:
     optimizer: torch.optim.Optimizer
     early_stop: HeadEarlyStop
     batch_size: int  # success and failure states per head per step
+    _warned: set[int] = field(default_factory=set)  # heads whose saturation was reported
 
     def route(self, batch: TensorDictBase) -> torch.Tensor:
         """Routes the batch's finished episodes into the stage buffers and counts their stages for early stop."""
@@ -225,15 +248,51 @@ class RewardLearning:
                 record(f"disc/accuracy_head{k}", float(out["accuracy_per_head"][k]))
         return out
 
-    def end_window(self) -> dict[str, float]:
-        """Judges head early stop on the window's episodes; returns the heads' states and buffer sizes."""
+    def end_window(self, window: Mapping[str, float] | None = None) -> dict[str, float]:
+        """Judges head early stop on the window's episodes; returns the heads' states and buffer sizes.
+
+        Also ``disc/saturated_head<k>``: the share of the agent's states (those of its
+        episodes that did not pass stage ``k``, head ``k``'s failure side, 256 sampled)
+        where head ``k``'s reward term sits at its floor (``tanh(D_k) < -0.99``,
+        :func:`~torchrl_drs.diagnostics.head_saturation`). When a trained head is
+        saturated on more than 90% of them while no episode of the window (``window``'s
+        ``train/reach_*``) passed its stage, a one-line warning says what that means,
+        once per head and run.
+        """
+        from torchrl_drs.diagnostics import head_saturation
+
         self.early_stop.end_window()
         self.early_stop.apply(self.discriminator)
-        n = self.discriminator.n_stages
-        return {
-            **{f"disc/head{k}_done": float(self.discriminator.done[k]) for k in range(n)},
+        disc, n = self.discriminator, self.discriminator.n_stages
+        out = {
+            **{f"disc/head{k}_done": float(disc.done[k]) for k in range(n)},
             **{f"disc/buffer{j}": float(s) for j, s in enumerate(self.buffers.sizes)},
         }
+        has = self.buffers.has_data()
+        if not bool(has.any()):
+            return out
+        window = window or {}
+        # passing stage k = reaching stage k + 1: reach_<stage names> in stage order, then success
+        passed = [key for key in window if key.startswith("train/reach_")] + ["train/success_rate"]
+        with torch.random.fork_rng(devices=[]):  # a diagnostic: leaves the run's draws alone
+            failures = self.buffers.sample(256)["failure", "observation"]
+        for k in range(n):
+            if not bool(has[k]):
+                continue
+            share = float(head_saturation(disc, failures[k])[k])
+            out[f"disc/saturated_head{k}"] = share
+            reach = window.get(passed[k], float("nan")) if k < len(passed) else float("nan")
+            if share > 0.9 and reach == 0.0 and k not in self._warned:
+                self._warned.add(k)
+                print(
+                    f"[drs] warning: discriminator head {k} is saturated: its reward term is at "
+                    f"the floor on {share:.0%} of the agent's states while no episode of this "
+                    f"window passed stage {k}. The learned reward is flat there (no gradient "
+                    "towards the next stage) until the agent reaches it by exploration; common "
+                    "early in a run, a problem if it persists (drs-inspect shows where).",
+                    file=sys.stderr,
+                )
+        return out
 
     def checkpoint_components(self) -> dict[str, Any]:
         """What a run checkpoint holds of the learning phase (names kept across versions: resume reads them)."""
@@ -243,6 +302,25 @@ class RewardLearning:
             "stage_buffers": self.buffers,
             "early_stop": self.early_stop,
         }
+
+
+def stage_buffer_capacity(cfg: DictConfig) -> int:
+    """Rows per stage buffer: ``reward.disc.capacity``, or the run's budget when null.
+
+    No buffer can receive more agent rows than ``total_steps``; the top one also holds
+    the demos (counted from ``reward.disc.demo_rows``, default 200k). Capped at the
+    paper's 2M. A torchrl storage on a GPU allocates its rows up front, so this is
+    what the run costs in memory there.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> stage_buffer_capacity(OmegaConf.create({"total_steps": 300_000, "reward": {"disc": {}}}))
+        500000
+    """
+    dcfg = cfg.reward.get("disc") or {}
+    if dcfg.get("capacity"):
+        return int(dcfg.capacity)
+    return min(DEFAULT_CAPACITY, int(cfg.total_steps) + int(dcfg.get("demo_rows") or 200_000))
 
 
 def make_reward_learning(
@@ -264,7 +342,7 @@ def make_reward_learning(
     n_stages = discriminator.n_stages
     return RewardLearning(
         discriminator=discriminator,
-        buffers=StageBuffers(n_stages, capacity=dcfg.get("capacity"), device=device),
+        buffers=StageBuffers(n_stages, capacity=stage_buffer_capacity(cfg), device=device),
         loss=DiscriminatorLoss(discriminator),
         optimizer=torch.optim.Adam(discriminator.parameters(), lr=dcfg.lr, fused=True),
         early_stop=HeadEarlyStop(
@@ -326,6 +404,22 @@ def make_replay_buffer(
 
 
 # ----------------------------------------------------------------------- checkpoint
+class VerifiedCheckpointer(RunCheckpointer):
+    """torchrl's :class:`~torchrl.checkpoint.RunCheckpointer` that records what each checkpoint holds.
+
+    Right after torchrl publishes a checkpoint, :func:`torchrl_drs.rundir.write_manifest`
+    records every file's size and CRC-32 beside it (torchrl records none), so a resume
+    (:func:`torchrl_drs.rundir.find_intact_checkpoint`) can tell a damaged checkpoint
+    from an intact one.
+    """
+
+    def save(self, step: int, *, force: bool = False) -> Path | None:
+        path = super().save(step, force=force)
+        if path is not None:
+            write_manifest(path)
+        return path
+
+
 def make_checkpointer(
     cfg: DictConfig,
     directory: Path,
@@ -353,7 +447,7 @@ def make_checkpointer(
     }
     if learning is not None:
         components.update(learning.checkpoint_components())
-    return RunCheckpointer(
+    return VerifiedCheckpointer(
         Checkpoint(**components),
         directory=directory,
         interval=cfg.checkpoint.every,

@@ -125,6 +125,8 @@ def _check_algo(cfg: DictConfig) -> None:
         value = OmegaConf.select(cfg, key, default=_ABSENT)
         if value is not _ABSENT:
             raise _moved_key_error(key, value)
+    if cfg.algo.get("sized_for", "cpu") not in ("cpu", "gpu"):
+        raise config_error("algo.sized_for", cfg.algo.get("sized_for"), "'cpu' or 'gpu'")
     for section in ("agent", "collector", "replay"):
         if not isinstance(cfg.algo.get(section), DictConfig):
             raise config_error(

@@ -66,6 +66,7 @@ from torchrl_drs.metrics import (
     timed,
 )
 from torchrl_drs.objectives import discriminator_step
+from torchrl_drs.rundir import RunDirLock, find_intact_checkpoint, refuse_unsafe_pickles
 
 __all__ = [
     "PHASES",
@@ -266,7 +267,7 @@ def log_window(
     with timeit("logging"):
         metrics = window.pop_metrics()
         if learning is not None:
-            metrics.update(learning.end_window())
+            metrics.update(learning.end_window(metrics))
     if evaluation is not None and evaluation.every and state.step >= state.next_eval:
         metrics.update(evaluation())
         state.next_eval += evaluation.every
@@ -289,8 +290,13 @@ def _setup_process(cfg: DictConfig) -> None:
 
 def _prepare_run_dir(
     cfg: DictConfig, run_dir: str | os.PathLike | None
-) -> tuple[Path, Path | None]:
-    """The run directory (Hydra's, or the cwd, by default) with ``config.yaml``, and the checkpoints to resume."""
+) -> tuple[Path, Path | None, RunDirLock]:
+    """The run directory (Hydra's, or the cwd, by default), locked, with ``config.yaml``; the checkpoint to resume.
+
+    The resumed checkpoint is the newest one that verifies against its manifest
+    (damaged ones are skipped with a warning; none intact is an error), and it must
+    hold no pickle that would import code (:func:`~torchrl_drs.rundir.refuse_unsafe_pickles`).
+    """
     if run_dir is None:
         try:
             from hydra.core.hydra_config import HydraConfig
@@ -299,18 +305,23 @@ def _prepare_run_dir(
         except ValueError:
             run_dir = os.getcwd()
     path = Path(run_dir)
-    path.mkdir(parents=True, exist_ok=True)
-    ckpt_dir, resume_path = path / "checkpoints", None
-    if cfg.get("resume"):
-        if ckpt_dir.is_dir() and any(p.name.startswith("checkpoint-") for p in ckpt_dir.iterdir()):
-            resume_path = ckpt_dir
-        else:
-            print(
-                f"[drs] resume=true but {ckpt_dir} has no checkpoint: starting from scratch",
-                file=sys.stderr,
-            )
-    OmegaConf.save(cfg, path / "config.yaml", resolve=True)
-    return path, resume_path
+    lock = RunDirLock(path).acquire()  # before anything in the directory is written
+    try:
+        ckpt_dir, resume_path = path / "checkpoints", None
+        if cfg.get("resume"):
+            resume_path = find_intact_checkpoint(ckpt_dir) if ckpt_dir.is_dir() else None
+            if resume_path is None:
+                print(
+                    f"[drs] resume=true but {ckpt_dir} has no checkpoint: starting from scratch",
+                    file=sys.stderr,
+                )
+            else:
+                refuse_unsafe_pickles(resume_path)
+        OmegaConf.save(cfg, path / "config.yaml", resolve=True)
+    except BaseException:
+        lock.release()
+        raise
+    return path, resume_path, lock
 
 
 def _checkpoint_now(checkpointer: RunCheckpointer, step: int, reason: str) -> None:
@@ -327,6 +338,28 @@ def _sigterm_flag() -> Iterator[dict[str, bool]]:
         yield flag
     finally:
         signal.signal(signal.SIGTERM, previous)
+
+
+def _note_gpu_sized_on_cpu(
+    cfg: DictConfig,
+    device: torch.device,
+    state: RunState,
+    metrics: Mapping[str, float],
+    first: bool,
+) -> None:
+    """After the first window: one line when a GPU-sized algo (``algo.sized_for: gpu``) runs on a CPU."""
+    if not first or device.type != "cpu" or cfg.algo.get("sized_for") != "gpu":
+        return
+    rate = metrics.get("time/window_env_steps_per_s", float("nan"))
+    hours = (cfg.total_steps - state.step) / max(rate, 1e-9) / 3600
+    print(
+        f"[drs] note: algo={cfg.algo.name} is sized for a GPU; on this CPU the first window ran at "
+        f"{rate:.0f} env steps/s, so the remaining {cfg.total_steps - state.step} of "
+        f"total_steps={cfg.total_steps} would take about {hours:.1f} h. On a CPU, use algo=sac_cpu "
+        "(sized for the pure-torch tasks) or shrink this one (algo.replay.batch_size=256 "
+        "algo.agent.hidden=128 algo.agent.depth=2). The run goes on as configured.",
+        file=sys.stderr,
+    )
 
 
 def _progress_bar(cfg: DictConfig, state: RunState) -> Any:
@@ -366,12 +399,21 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
     """
     validate_config(cfg)
     _setup_process(cfg)
-    run_dir, resume_path = _prepare_run_dir(cfg, run_dir)
-    device = torch.device(cfg.get("device") or "cpu")
+    run_dir, resume_path, lock = _prepare_run_dir(cfg, run_dir)
+    try:  # the lock is held for the run's life (the OS drops it if the process dies)
+        return _train(cfg, run_dir, resume_path)
+    finally:
+        lock.release()
+
+
+def _train(cfg: DictConfig, run_dir: Path, resume_path: Path | None) -> dict[str, float]:
+    """:func:`train` in a prepared, locked run directory."""
     torch.manual_seed(cfg.seed)
 
     # the build order is the order of draws from torch's RNG: part of a seeded run
     env = make_env(cfg, cfg.algo.collector.num_envs, seed=cfg.seed)
+    # device=null: where the env's outputs are (e.g. a ManiSkill GPU simulation's CUDA)
+    device = torch.device(cfg.device) if cfg.get("device") else (env.device or torch.device("cpu"))
     reward = make_reward(cfg, env, device)
     agent = make_agent(
         cfg.algo, observation_dim(env), env.action_spec_unbatched, device, cfg.total_steps
@@ -393,7 +435,7 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
     collector = make_collector(cfg, env, agent, state.step)
     n_updates, log_every = updates_per_round(cfg), int(cfg.get("log_every", 10_000))
     window = LoggingWindow(cfg.algo.collector.num_envs, stage_names(cfg), state.step)
-    bar, last = _progress_bar(cfg, state), {}
+    bar, last, noted = _progress_bar(cfg, state), {}, False
 
     try:
         with _sigterm_flag() as sigterm:
@@ -405,6 +447,8 @@ def train(cfg: DictConfig, run_dir: str | os.PathLike | None = None) -> dict[str
                 bar.update(batch.numel())
                 if state.step >= state.next_log:
                     last.update(log_window(state, window, writers, log_every, learning, evaluation))
+                    _note_gpu_sized_on_cpu(cfg, device, state, last, first=not noted)
+                    noted = True
                     bar.set_postfix_str(_progress_text(last, window.names), refresh=False)
                 checkpointer.save(state.step)
                 if sigterm["set"]:

@@ -12,3 +12,4 @@ replay:
   buffer_size: null      # rows; null = total_steps (unbounded)
   batch_size: ???        # transitions per agent update
 utd: ???                 # agent updates per env step: train_every * utd per round
+sized_for: cpu           # cpu | gpu: the hardware this configuration is sized for (a note at start if not)

@@ -20,3 +20,4 @@ collector:
 replay:
   batch_size: 1024
 utd: 0.5                 # 32 updates per round
+sized_for: gpu           # the paper's configuration: GPU work

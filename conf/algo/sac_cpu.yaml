@@ -16,3 +16,4 @@ collector:
 replay:
   batch_size: 256
 utd: 0.0625              # 8 updates per round
+sized_for: cpu

@@ -8,3 +8,4 @@ formulation: drs
 env_reward_mode: sparse
 one_stage: false
 checkpoint: null
+allow_formulation_mismatch: false  # reuse: true lets a reward learned as another formulation be reused as this one
