@@ -489,7 +489,7 @@ def inspect_artifact(
         RewardCompatibilityError: the artifact does not fit the task (family,
             observation layout, number of stages, indicator names).
     """
-    from torchrl_drs.trainer import _load_demos, make_env
+    from torchrl_drs.builders import load_demos, make_env
 
     reward = Path(reward)
     disc, meta = load_reward(reward)
@@ -515,7 +515,10 @@ def inspect_artifact(
         torch.manual_seed(seed)
         act = POLICIES[policy](env)
         obs, stage, valid = rollout_episodes(env, act, episodes, horizon)
-        demo_td = _load_demos(str(demos), meta["obs_dim"], cfg) if demos is not None else None
+        demo_td = None
+        if demos is not None:
+            cfg.demos = str(demos)  # the trainer's own reader of cfg.demos
+            demo_td = load_demos(cfg, meta["obs_dim"])
         agent_first = obs[:, 0]
         if demo_td is not None and first_states > episodes:
             more = rollout_episodes(env, act, first_states - episodes, horizon=1)[0][:, 0]
