@@ -29,6 +29,7 @@ from torchrl_drs.artifact import check_compatible, load_reward, save_reward
 from torchrl_drs.buffers import DEFAULT_CAPACITY, StageBuffers
 from torchrl_drs.config import LEARNED, config_error
 from torchrl_drs.early_stop import HeadEarlyStop
+from torchrl_drs.envs.family import get_family
 from torchrl_drs.metrics import Evaluation
 from torchrl_drs.modules import StageDiscriminator
 from torchrl_drs.objectives import DiscriminatorLoss, discriminator_step
@@ -109,10 +110,19 @@ def make_env(cfg: DictConfig, num_envs: int, seed: int) -> TransformedEnv:
     }
     if cfg.get("device"):
         kwargs["device"] = cfg.device
-    base = instantiate(cfg.task.env, **kwargs)
+    family = get_family(cfg.task.family) if cfg.task.get("family") else None
+    if family is not None and family.env_factory is not None:  # a family of the user's code
+        options = OmegaConf.to_container(cfg.task.get("env") or {}, resolve=True)
+        options.pop("_target_", None)
+        base = family.env_factory(**options, **kwargs)
+    else:
+        base = instantiate(cfg.task.env, **kwargs)
     stages = StageIndicatorTransform(
         _indicators(cfg), success_key=cfg.task.get("success_key", "success")
     )
+    if isinstance(base, TransformedEnv):  # an env factory's own transforms come first
+        base.append_transform(stages)
+        return base
     return TransformedEnv(base, stages)
 
 

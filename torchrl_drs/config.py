@@ -240,9 +240,17 @@ def validate_config(cfg: DictConfig) -> None:
         raise config_error(
             "checkpoint.every", v, "a positive integer (env steps between checkpoints)"
         )
-    require_project_target(
-        "task.env._target_", cfg.task.env.get("_target_"), "torchrl_drs.envs.ManiSkillEnv"
-    )
+    if not _has_env_factory(cfg):  # else the family's own (registered) code builds the env
+        require_project_target(
+            "task.env._target_", cfg.task.env.get("_target_"), "torchrl_drs.envs.ManiSkillEnv"
+        )
+
+
+def _has_env_factory(cfg: DictConfig) -> bool:
+    from torchrl_drs.envs.family import get_family
+
+    name = cfg.task.get("family")
+    return name is not None and get_family(name).env_factory is not None
 
 
 def check_family(cfg: DictConfig) -> None:

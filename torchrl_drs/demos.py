@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDict
+from tensordict import TensorDict, TensorDictBase
 
 __all__ = [
     "UnsafePickleError",
@@ -20,6 +20,7 @@ __all__ = [
     "load_reference_demos",
     "record_scripted_demos",
     "restricted_load",
+    "rollout_demos",
 ]
 
 # The only globals a pickle of plain numpy arrays needs (numpy 1 and numpy 2 names).
@@ -421,3 +422,64 @@ def record_scripted_demos(
             f"{stats['steps_per_demo']:.0f} steps per demo"
         )
     return stats
+
+
+def rollout_demos(
+    env: Any,
+    policy: Any,
+    num_episodes: int,
+    max_steps: int,
+    *,
+    success_key: str = "success",
+    max_rollouts: int = 100,
+) -> TensorDict:
+    """Successful episodes of ``policy`` on a batched TorchRL env, one row per transition.
+
+    Rolls ``env`` (with its :class:`~torchrl_drs.StageIndicatorTransform` appended, so
+    the rows are in the trainer's layout) for ``max_steps`` steps at a time, keeps the
+    first episode of every env that ends in ``success_key``, until ``num_episodes``.
+    ``max_steps`` must reach every env's time limit (each env ends its first episode).
+    What ``drs-learn demos=<file>.pt`` reads is ``torch.save(result.to_dict(), file)``.
+
+    Returns:
+        A flat TensorDict ``[rows]`` with the rollout's keys and ``"episode"`` (int64,
+        ``0..num_episodes-1``; rows of an episode contiguous and in time order).
+
+    Examples:
+        >>> from torchrl.envs import TransformedEnv
+        >>> from torchrl_drs import StageIndicatorTransform
+        >>> from torchrl_drs.envs.toy.point_pick_place import PointPickPlaceEnv, scripted_action
+        >>> env = TransformedEnv(PointPickPlaceEnv(16, max_steps=100, seed=0),
+        ...     StageIndicatorTransform({"grasped": "is_grasped", "placed": "is_placed"}))
+        >>> policy = lambda td: td.set("action", scripted_action(td["observation"]))
+        >>> demos = rollout_demos(env, policy, 3, max_steps=100)
+        >>> demos["episode"].unique().tolist(), bool(demos["next", "success"].any())
+        ([0, 1, 2], True)
+    """
+    if num_episodes < 1:
+        raise ValueError(f"rollout_demos: num_episodes must be >= 1, got {num_episodes}.")
+    chunks: list[TensorDictBase] = []
+    collected = 0
+    for _ in range(max_rollouts):
+        roll = env.rollout(max_steps, policy, break_when_any_done=False)  # [n_envs, T]
+        done = roll["next", "done"].squeeze(-1)
+        if not bool(done.any(1).all()):
+            raise ValueError(
+                f"rollout_demos: max_steps={max_steps} is shorter than an env's episode; "
+                "pass at least the env's time limit."
+            )
+        first_end = done.to(torch.uint8).argmax(1)  # where each env ends its first episode
+        ok = roll["next", success_key].reshape(done.shape).gather(1, first_end[:, None])[:, 0]
+        steps = torch.arange(done.shape[1], device=done.device)
+        keep = (steps <= first_end[:, None]) & ok[:, None]
+        ids = ok.long().cumsum(0) - 1 + collected
+        roll["episode"] = ids[:, None].expand(done.shape).clone()
+        rows = roll[keep]
+        chunks.append(rows[rows["episode"] < num_episodes])
+        collected = min(num_episodes, collected + int(ok.sum()))
+        if collected >= num_episodes:
+            return torch.cat(chunks)
+    raise RuntimeError(
+        f"rollout_demos: the policy succeeded in only {collected} of the requested "
+        f"{num_episodes} episodes in {max_rollouts} rollouts of {done.shape[0]} envs."
+    )

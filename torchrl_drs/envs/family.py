@@ -66,6 +66,11 @@ class TaskFamily:
         horizon (int): episode length (time limit) in env steps. Defaults to ``100``.
         env_target (str): the class the task configs instantiate
             (``task.env._target_``). Defaults to :class:`~torchrl_drs.envs.ManiSkillEnv`.
+        env_factory (Callable, optional): for a family registered by your own code:
+            builds its env, called as ``env_factory(num_envs=, seed=, reward_mode=,
+            [device=], **task.env options)``; the trainer then uses it instead of
+            ``task.env._target_`` (configs instantiate only this package's classes, so
+            an env class of yours comes in through code, not through a config string).
         env_id (str, optional): the ManiSkill3 env id (``None`` for pure-torch envs).
         control_mode (str, optional): the ManiSkill robot control mode.
         split_option (str, optional): the env keyword that selects training or test tasks.
@@ -102,6 +107,7 @@ class TaskFamily:
     success_key: str = "success"
     horizon: int = 100
     env_target: str = "torchrl_drs.envs.ManiSkillEnv"
+    env_factory: Callable[..., Any] | None = None
     env_id: str | None = None
     control_mode: str | None = None
     split_option: str | None = "split"

@@ -640,29 +640,9 @@ def make_demos(
     def policy(td: TensorDictBase) -> TensorDictBase:
         return td.set("action", scripted_action(td["observation"], step_size=step_size))
 
-    chunks: list[TensorDictBase] = []
-    collected = 0
-    for _ in range(100):
-        roll = env.rollout(max_steps, policy, break_when_any_done=False)  # [n_envs, T]
-        done = roll["next", "done"].squeeze(-1)
-        first_end = done.to(torch.uint8).argmax(1)  # every env ends its first episode
-        ok = roll["next", "success"].gather(1, first_end.unsqueeze(1)).squeeze(1)
-        steps = torch.arange(max_steps, device=done.device)
-        keep = (steps <= first_end.unsqueeze(1)) & ok.unsqueeze(1)
-        ids = ok.long().cumsum(0) - 1 + collected
-        roll["episode"] = ids.unsqueeze(1).expand(-1, max_steps).clone()
-        rows = roll[keep]
-        rows = rows[rows["episode"] < num_episodes]
-        chunks.append(rows)
-        collected = min(num_episodes, collected + int(ok.sum()))
-        if collected >= num_episodes:
-            break
-    else:
-        raise RuntimeError(
-            f"make_demos: the scripted policy solved only {collected} of the requested "
-            f"{num_episodes} episodes in 100 rollouts of {n_envs} envs."
-        )
-    return torch.cat(chunks)
+    from torchrl_drs.demos import rollout_demos
+
+    return rollout_demos(env, policy, num_episodes, max_steps)
 
 
 def _write_demos(
