@@ -233,7 +233,7 @@ class RewardLearning:
         >>> recorded
         ['disc/accuracy_head0']
         >>> learning.end_window()
-        {'disc/head0_done': 0.0, 'disc/buffer0': 2.0, 'disc/buffer1': 2.0}
+        {'disc/head0_done': 0.0, 'disc/buffer0': 2.0, 'disc/buffer1': 2.0, 'disc/saturated_head0': 0.0}
     """
 
     discriminator: StageDiscriminator
@@ -250,12 +250,12 @@ class RewardLearning:
         self.early_stop.update(highest)
         return highest
 
-    def step(self, record: Callable[[str, float], None] | None = None) -> TensorDictBase | None:
+    def step(self, record: Callable[[str, Any], None] | None = None) -> TensorDictBase | None:
         """One :func:`~torchrl_drs.objectives.discriminator_step`; ``record`` gets each active head's accuracy."""
         out = discriminator_step(self.loss, self.optimizer, self.buffers, self.batch_size)
+        # NaN for an inactive head (the window leaves it out): no read-back per step
         for k in range(self.discriminator.n_stages) if out is not None and record else ():
-            if bool(out["active_heads"][k]):
-                record(f"disc/accuracy_head{k}", float(out["accuracy_per_head"][k]))
+            record(f"disc/accuracy_head{k}", out["accuracy_per_head"][k])
         return out
 
     def end_window(self, window: Mapping[str, float] | None = None) -> dict[str, float]:

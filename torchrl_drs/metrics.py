@@ -138,19 +138,29 @@ class LoggingWindow:
     """
 
     def __init__(self, num_envs: int, names: list[str], step: int = 0) -> None:
-        self.values: dict[str, list[float]] = {}
+        self.values: dict[str, list[float | torch.Tensor]] = {}
         self.episodes = EpisodeTracker(num_envs)
         self.clock = WindowClock(step)
         self.names = names
 
-    def add(self, key: str, value: float) -> None:
-        """Records one value of ``key`` (the window logs the mean)."""
+    def add(self, key: str, value: float | torch.Tensor) -> None:
+        """Records one value of ``key`` (the window logs the mean; NaN values are left out).
+
+        A tensor stays where it is (a GPU value is not read back per update): the
+        window reads each key once, in :meth:`pop_metrics`.
+        """
+        if isinstance(value, torch.Tensor):
+            value = value.detach()
         self.values.setdefault(key, []).append(value)
 
     def pop_metrics(self) -> dict[str, float]:
         """The means of the recorded values and the finished episodes' reach and return; starts afresh."""
         highest, returns = self.episodes.pop()
-        metrics = {k: sum(v) / len(v) for k, v in self.values.items()}
+        metrics = {}
+        for key, values in self.values.items():
+            mean = torch.nanmean(torch.stack([torch.as_tensor(v).double().cpu() for v in values]))
+            if not torch.isnan(mean):  # all NaN: e.g. a head that was never active
+                metrics[key] = mean.item()
         self.values.clear()
         metrics.update(reach_metrics("train", highest, self.names))
         if returns.numel():

@@ -223,7 +223,7 @@ def update_round(
                     " Lower the learning rates or check the rewards.",
                 ) from err
         state.updates += 1
-        window.add("train/sampled_reward", float(sample["next", "reward"].mean()))
+        window.add("train/sampled_reward", sample["next", "reward"].mean())  # read per window
         if learning is not None:
             with timeit("disc_step"):
                 try:
@@ -235,7 +235,7 @@ def update_round(
                     ) from err
     for key in LOSS_KEYS if out is not None else ():
         if key in out.keys():
-            window.add(f"train/{key}", float(out[key]))
+            window.add(f"train/{key}", out[key])
 
 
 def log_window(
