@@ -281,3 +281,29 @@ def test_dense_baseline_is_maniskills_own_reward():
     expected = (1 - torch.tanh(5 * d)) / 6  # ManiSkill's formula, not grasped
     assert torch.allclose(reward[0, -1], expected.float(), atol=1e-5)
     env.close()
+
+
+def test_demo_noise_is_executed_and_recorded_and_models_are_counted(tmp_path):
+    import h5py
+
+    ids = pp.object_set("generated", "train").model_ids[:2]
+    plain = pp.FAMILY.make_demos(2, tmp_path / "plain.h5", verbose=False, model_ids=ids)
+    noisy = pp.FAMILY.make_demos(
+        4,
+        tmp_path / "noisy.h5",
+        verbose=False,
+        model_ids=ids,
+        action_noise=0.2,
+        stratify=True,
+        max_attempts=60,
+    )
+    with h5py.File(tmp_path / "plain.h5") as f:
+        grip_plain = torch.cat([torch.as_tensor(f[k]["actions"][:, -1]) for k in f])
+    with h5py.File(tmp_path / "noisy.h5") as f:
+        grip_noisy = torch.cat([torch.as_tensor(f[k]["actions"][:, -1]) for k in f])
+    assert set(grip_plain.abs().unique().tolist()) == {1.0}  # the script's own: open / closed
+    assert (grip_noisy.abs() < 0.999).float().mean() > 0.3  # what was executed, recorded
+    assert sum(plain["per_model"].values()) == 2 and set(noisy["per_model"]) == set(ids)
+    assert noisy["per_model"] == {ids[0]: 2, ids[1]: 2}  # stratified: ceil(4 / 2) each
+    with pytest.raises(ValueError, match="cannot cover the 2 models"):
+        pp.FAMILY.make_demos(1, tmp_path / "x.h5", model_ids=ids, allow_missing_models=False)

@@ -97,6 +97,23 @@ def demos(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--max-attempts", type=int, default=None)
+    parser.add_argument(
+        "--action-noise",
+        type=float,
+        default=0.0,
+        help="std of Gaussian noise on every executed action dimension (recorded as executed)",
+    )
+    parser.add_argument(
+        "--no-stratify",
+        dest="stratify",
+        action="store_false",
+        help="keep every success (default: at most ceil(num / models) demos per model)",
+    )
+    parser.add_argument(
+        "--allow-missing-models",
+        action="store_true",
+        help="keep a set that leaves some of the family's models without a demo",
+    )
     args = parser.parse_args(argv)
     try:
         family = get_family(args.family)
@@ -118,9 +135,18 @@ def demos(argv: list[str] | None = None) -> None:
             split=args.split,
             seed=args.seed,
             max_attempts=args.max_attempts,
+            **(
+                dict(
+                    action_noise=args.action_noise,
+                    stratify=args.stratify,
+                    allow_missing_models=args.allow_missing_models,
+                )
+                if family.demo_writer is None
+                else {}
+            ),
             **env_kwargs,
         )
-    except ValueError as err:
+    except (ValueError, RuntimeError) as err:
         parser.error(str(err))
 
 

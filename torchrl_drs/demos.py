@@ -314,8 +314,11 @@ def record_scripted_demos(
     max_episode_steps: int = 100,
     verbose: bool = True,
     source_desc: str = "scripted",
+    action_noise: float = 0.0,
+    stratify: bool = False,
+    allow_missing_models: bool = True,
     **env_kwargs: Any,
-) -> dict[str, float]:
+) -> dict[str, Any]:
     """Records ``num`` successful episodes of a scripted ``policy`` in ManiSkill's trajectory format.
 
     Episode ``i`` is reset with seed ``seed + i`` on one CPU env (``obs_mode="state"``);
@@ -327,8 +330,20 @@ def record_scripted_demos(
     :func:`load_maniskill_demos` reads without a replay (contact-rich replays on
     PhysX CPU are not bit-reproducible).
 
+    Demos that look like an agent's: ``action_noise`` adds Gaussian noise of that
+    standard deviation to every executed action dimension (clipped to the action
+    space); the trajectory records what was executed, so the demos carry no
+    saturated or constant commands a discriminator could learn instead of task
+    progress (check with :func:`torchrl_drs.diagnostics.first_row_separability`).
+    Models: every saved episode is counted per model (the env's ``model_ids_loaded``,
+    where it has one) and the counts are returned; ``stratify=True`` keeps at most
+    ``ceil(num / n_models)`` demos of a model, so the set covers the models evenly;
+    ``allow_missing_models=False`` refuses a set that leaves a model of the env's
+    set out (e.g. a door the script never opens), naming those models.
+
     Returns:
-        ``{"demos", "attempts", "success_rate", "seconds", "steps_per_demo"}``.
+        ``{"demos", "attempts", "success_rate", "seconds", "steps_per_demo",
+        "per_model"}`` (``per_model``: model id -> demos, when the env has models).
 
     Examples:
         >>> from torchrl_drs.envs.maniskill.tasks.pick_place import ENV_ID, scripted_action
@@ -372,6 +387,17 @@ def record_scripted_demos(
     )
     base = env.unwrapped
     max_attempts = max_attempts if max_attempts is not None else 3 * num + 10
+    models = [str(m) for m in getattr(base, "all_model_ids", [])]
+    if not allow_missing_models and models and num < len(models):
+        raise ValueError(
+            f"record_scripted_demos: num={num} demos cannot cover the {len(models)} models of "
+            f"{env_id} ({env_kwargs}). Fix: num >= {len(models)}, or allow_missing_models=True."
+        )
+    quota = -(-num // len(models)) if stratify and models else None
+    per_model: dict[str, int] = dict.fromkeys(models, 0)
+    low = torch.as_tensor(base.single_action_space.low, dtype=torch.float32)
+    high = torch.as_tensor(base.single_action_space.high, dtype=torch.float32)
+    noise_rng = torch.Generator().manual_seed(seed)
     done, attempts, steps, t0 = 0, 0, 0, time.perf_counter()
     try:
         while done < num:
@@ -384,14 +410,19 @@ def record_scripted_demos(
             _, info = env.reset(seed=seed + attempts)
             attempts += 1
             phase, t, infos = np.asarray(0), 0, [info]
+            model = str(base.model_ids_loaded[0]) if hasattr(base, "model_ids_loaded") else None
             while True:
                 action, phase = policy(base, phase)
+                if action_noise > 0:  # executed (and recorded) = scripted + noise
+                    noise = torch.randn(action.shape, generator=noise_rng) * action_noise
+                    action = torch.maximum(torch.minimum(action + noise, high), low)
                 _, _, terminated, truncated, info = env.step(action)
                 infos.append(info)
                 t += 1
                 if bool(terminated[0]) or bool(truncated[0]):
                     break
-            if bool(info["success"][0]):
+            full = quota is not None and model is not None and per_model.get(model, 0) >= quota
+            if bool(info["success"][0]) and not full:
                 env.flush_trajectory(save=True)
                 # RecordEpisode has no public handle on the group it just wrote; its open
                 # file and episode counter are the only way to add the indicators beside it
@@ -401,6 +432,8 @@ def record_scripted_demos(
                         f"info/{k}", data=np.array([bool(i[k][0]) for i in infos]), dtype=bool
                     )
                 done, steps = done + 1, steps + t
+                if model is not None:
+                    per_model[model] = per_model.get(model, 0) + 1
             else:
                 env.flush_trajectory(save=False)
             if verbose and attempts % 10 == 0:
@@ -408,13 +441,27 @@ def record_scripted_demos(
     finally:
         env.close()
     seconds = time.perf_counter() - t0
-    stats = {
+    stats: dict[str, Any] = {
         "demos": float(done),
         "attempts": float(attempts),
         "success_rate": done / attempts,
         "seconds": seconds,
         "steps_per_demo": steps / max(done, 1),
     }
+    if per_model:
+        stats["per_model"] = per_model
+        missing = [m for m, n in per_model.items() if n == 0]
+        if verbose:
+            print(f"  demos per model: {per_model}")
+        if missing and not allow_missing_models:
+            out.unlink(missing_ok=True)
+            out.with_suffix(".json").unlink(missing_ok=True)
+            raise RuntimeError(
+                f"record_scripted_demos: no demo of {len(missing)} of the {len(per_model)} models "
+                f"({missing[:8]}): the set would leave them out of the top stage buffer. "
+                "Fix: raise max_attempts, improve the policy for those models, or "
+                "allow_missing_models=True to keep the set as it is."
+            )
     if verbose:
         print(
             f"wrote {out} (+ .json): {done} demos in {attempts} attempts "

@@ -167,14 +167,19 @@ class TaskFamily:
         seed: int = 0,
         max_attempts: int | None = None,
         verbose: bool = True,
+        action_noise: float = 0.0,
+        stratify: bool = False,
+        allow_missing_models: bool = True,
         **env_kwargs: Any,
-    ) -> dict[str, float]:
+    ) -> dict[str, Any]:
         """Writes ``num`` (default :attr:`demo_count`) successful scripted demos to ``out``.
 
         ManiSkill families record :attr:`scripted_policy` with ManiSkill's own
         ``RecordEpisode`` (``.h5`` + ``.json``, stage indicators stored beside each
         trajectory); families with a :attr:`demo_writer` use it. ``env_kwargs`` go to
-        the env (e.g. ``objects="generated"``).
+        the env (e.g. ``objects="generated"``); ``action_noise``, ``stratify`` and
+        ``allow_missing_models`` to :func:`~torchrl_drs.demos.record_scripted_demos`
+        (ManiSkill families).
 
         Returns:
             ``{"demos", "attempts", "success_rate", "seconds", "steps_per_demo"}``.
@@ -211,6 +216,12 @@ class TaskFamily:
                 "your own policy (torchrl_drs.demos.record_scripted_demos) or pass demos=<file>."
             )
         from torchrl_drs.demos import record_scripted_demos
+
+        common.update(
+            action_noise=action_noise,
+            stratify=stratify,
+            allow_missing_models=allow_missing_models,
+        )
 
         policy = self.scripted_policy
         if max_attempts is None:
