@@ -459,8 +459,8 @@ def record_scripted_demos(
             raise RuntimeError(
                 f"record_scripted_demos: no demo of {len(missing)} of the {len(per_model)} models "
                 f"({missing[:8]}): the set would leave them out of the top stage buffer. "
-                "Fix: raise max_attempts, improve the policy for those models, or "
-                "allow_missing_models=True to keep the set as it is."
+                "Fix: raise max_attempts, improve the policy for those models, or keep the set "
+                "as it is (allow_missing_models=True; drs-demos --allow-missing-models)."
             )
     if verbose:
         print(
