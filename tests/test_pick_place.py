@@ -307,3 +307,16 @@ def test_demo_noise_is_executed_and_recorded_and_models_are_counted(tmp_path):
     assert noisy["per_model"] == {ids[0]: 2, ids[1]: 2}  # stratified: ceil(4 / 2) each
     with pytest.raises(ValueError, match="cannot cover the 2 models"):
         pp.FAMILY.make_demos(1, tmp_path / "x.h5", model_ids=ids, allow_missing_models=False)
+
+
+def test_evaluation_says_how_many_models_it_covered():
+    from torchrl_drs.builders import make_env
+    from torchrl_drs.metrics import evaluate
+
+    cfg = _cfg("learn", "task=pick_place_test", "task.env.reconfiguration_freq=1")
+    env = make_env(cfg, 2, seed=0)
+    ids = env.base_env.model_ids
+    assert len(ids) == 2 and all(isinstance(m, str) for m in ids)
+    out = evaluate(env, None, 6, 5, ["grasped", "placed", "success"])  # random actions
+    assert out["eval/episodes"] == 6 and 2 <= out["eval/models"] <= 6
+    env.close()

@@ -236,7 +236,10 @@ def evaluate(
     """Deterministic evaluation: ``episodes`` first episodes over the env's batch.
 
     Returns ``eval/success_rate``, ``eval/reach_<stage>`` and ``eval/return`` (the
-    env's own reward) averaged over the episodes.
+    env's own reward) averaged over the episodes, and ``eval/models``: how many
+    distinct models (objects, faucets, cabinets) those episodes ran on, for envs that
+    report them (:attr:`~torchrl_drs.envs.ManiSkillEnv.model_ids`), so an evaluation
+    number says what it rests on.
 
     Examples:
         >>> from torchrl_drs.trainer import make_env
@@ -244,10 +247,16 @@ def evaluate(
         {'eval/episodes': 4.0, 'eval/success_rate': 0.25, 'eval/return': 0.25}
     """
     n_envs = env.batch_size[0] if env.batch_size else 1
-    highest, returns = [], []
+    highest, returns, models = [], [], set()
+    base = getattr(env, "base_env", env)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        for _ in range(math.ceil(episodes / n_envs)):
-            roll = env.rollout(horizon, policy, break_when_any_done=False, auto_reset=True)
+        for r in range(math.ceil(episodes / n_envs)):
+            td = env.reset()  # what rollout's auto_reset does, so the models can be read
+            ids = getattr(base, "model_ids", None)
+            models.update(m for m in (ids or [])[: episodes - r * n_envs] if m is not None)
+            roll = env.rollout(
+                horizon, policy, tensordict=td, auto_reset=False, break_when_any_done=False
+            )
             done = roll["next", "done"].squeeze(-1)
             # steps of each env's first episode: no done strictly before
             first = (done.long().cumsum(-1) - done.long()) == 0
@@ -257,6 +266,8 @@ def evaluate(
     h = torch.cat(highest)[:episodes]
     out = reach_metrics("eval", h, names)
     out["eval/return"] = torch.cat(returns)[:episodes].mean().item()
+    if models:
+        out["eval/models"] = float(len(models))
     return out
 
 

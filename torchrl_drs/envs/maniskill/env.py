@@ -611,6 +611,21 @@ class ManiSkillEnv(EnvBase):
         return value.to(self.device) if self._to_out else value
 
     @property
+    def model_ids(self) -> list[str | None]:
+        """The model (object, faucet, cabinet) each env simulates now, ``None`` where the task has none.
+
+        Read from the task's ``model_ids_loaded`` (our task families and ManiSkill's
+        PickSingleYCB / TurnFaucet / OpenCabinet set it per scene at every
+        reconfiguration). On the GPU a scene keeps its model until a full reset
+        reconfigures the env.
+        """
+        out: list[str | None] = []
+        for sub in self._subs:
+            ids = getattr(sub.base, "model_ids_loaded", None)
+            out += [None] * sub.n if ids is None else [str(m) for m in ids][: sub.n]
+        return out
+
+    @property
     def episode_seeds(self) -> torch.Tensor:
         """The ManiSkill seed of each env's current episode (int64 ``[num_envs]``).
 
