@@ -205,3 +205,25 @@ def test_early_stop_never_freezes_a_head_that_never_trained():
     disc.mark_trained(torch.tensor([True, False]))
     stop.apply(disc)
     assert disc.done.tolist() == [True, False]
+
+
+def test_no_step_when_every_head_with_data_is_done():
+    from torchrl_drs.objectives import discriminator_step
+
+    # K=2: head 0 has data and is done; head 1 has no data yet (nothing past stage 1)
+    disc = StageDiscriminator(2, 2)
+    buffers = StageBuffers(2)
+    episode = TensorDict(
+        next=TensorDict(
+            observation=torch.randn(4, 2),
+            stage=torch.tensor([[0], [1], [1], [1]]),
+            done=torch.arange(4).eq(3).unsqueeze(-1),
+        ),
+        batch_size=[4],
+    )
+    buffers.extend(episode)
+    buffers.extend(episode.clone().set(("next", "stage"), torch.zeros(4, 1, dtype=torch.long)))
+    assert buffers.has_data().tolist() == [True, False]
+    disc.done[0] = True
+    opt = torch.optim.Adam(disc.parameters())
+    assert discriminator_step(DiscriminatorLoss(disc), opt, buffers, 8) is None  # no crash

@@ -305,8 +305,11 @@ def test_demo_noise_is_executed_and_recorded_and_models_are_counted(tmp_path):
     assert (grip_noisy.abs() < 0.999).float().mean() > 0.3  # what was executed, recorded
     assert sum(plain["per_model"].values()) == 2 and set(noisy["per_model"]) == set(ids)
     assert noisy["per_model"] == {ids[0]: 2, ids[1]: 2}  # stratified: ceil(4 / 2) each
+    before = (tmp_path / "plain.h5").read_bytes()
     with pytest.raises(ValueError, match="cannot cover the 2 models"):
-        pp.FAMILY.make_demos(1, tmp_path / "x.h5", model_ids=ids, allow_missing_models=False)
+        pp.FAMILY.make_demos(1, tmp_path / "plain.h5", model_ids=ids, allow_missing_models=False)
+    assert (tmp_path / "plain.h5").read_bytes() == before  # a refusal leaves the file alone
+    assert not list(tmp_path.glob(".*partial*"))
 
 
 def test_evaluation_says_how_many_models_it_covered():

@@ -84,3 +84,25 @@ def test_manifest_write_is_atomic(tmp_path):
     write_manifest(ckpt)
     assert (ckpt / MANIFEST).read_text() == before
     assert not list(ckpt.glob("*.tmp"))
+
+
+def test_the_new_manifest_is_written_before_older_checkpoints_are_pruned(tmp_path, monkeypatch):
+    from torchrl.checkpoint import Checkpoint
+
+    import torchrl_drs.builders as builders
+
+    rotation = builders._ManifestRotation(tmp_path, keep_last=1)
+    rotation.save(Checkpoint(value={"step": 1}), step=1)
+    first = sorted(tmp_path.glob("checkpoint-*"))
+    assert len(first) == 1 and verify_checkpoint(first[0]) == []
+
+    def killed(path):  # a kill while the next manifest is written
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(builders, "write_manifest", killed)
+    with pytest.raises(KeyboardInterrupt):
+        rotation.save(Checkpoint(value={"step": 2}), step=2)
+    assert find_intact_checkpoint(tmp_path) == first[0]  # the old one was not pruned
+    monkeypatch.undo()
+    rotation.save(Checkpoint(value={"step": 3}), step=3)  # unrecorded step 2 is not kept
+    assert [p.name[-3:] for p in sorted(tmp_path.glob("checkpoint-*"))] == ["003"]

@@ -19,7 +19,13 @@ from typing import Any
 import torch
 from omegaconf import DictConfig, OmegaConf
 from tensordict import TensorDictBase
-from torchrl.checkpoint import Checkpoint, GlobalRNGState, RunCheckpointer, resolve_checkpoint_path
+from torchrl.checkpoint import (
+    Checkpoint,
+    CheckpointRotation,
+    GlobalRNGState,
+    RunCheckpointer,
+    resolve_checkpoint_path,
+)
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.envs import EnvBase, TransformedEnv
@@ -34,7 +40,7 @@ from torchrl_drs.metrics import Evaluation
 from torchrl_drs.modules import StageDiscriminator
 from torchrl_drs.objectives import DiscriminatorLoss, discriminator_step
 from torchrl_drs.reward import StageRewardTransform
-from torchrl_drs.rundir import write_manifest
+from torchrl_drs.rundir import MANIFEST, write_manifest
 from torchrl_drs.stages import StageIndicatorTransform
 
 __all__ = [
@@ -112,8 +118,21 @@ def make_env(cfg: DictConfig, num_envs: int, seed: int) -> TransformedEnv:
         kwargs["device"] = cfg.device
     family = get_family(cfg.task.family) if cfg.task.get("family") else None
     if family is not None and family.env_factory is not None:  # a family of the user's code
-        options = OmegaConf.to_container(cfg.task.get("env") or {}, resolve=True)
+        env_cfg = cfg.task.get("env")
+        options = dict(
+            OmegaConf.to_container(env_cfg, resolve=True)
+            if isinstance(env_cfg, DictConfig)
+            else (env_cfg or {})
+        )
         options.pop("_target_", None)
+        clash = sorted(set(options) & set(kwargs))
+        if clash:
+            raise config_error(
+                f"task.env.{clash[0]}",
+                options[clash[0]],
+                "no value: the trainer passes it",
+                f"Drop task.env.{clash[0]}; set {', '.join(clash)} through the run's own keys.",
+            )
         base = family.env_factory(**options, **kwargs)
     else:
         base = instantiate(cfg.task.env, **kwargs)
@@ -207,7 +226,7 @@ def save_learned_reward(
         formulation=cfg.reward.formulation,
         indicator_names=stage_names(cfg)[:-1],
         task_family=cfg.task.get("family"),
-        env_id=cfg.task.env.get("env_id"),
+        env_id=OmegaConf.select(cfg, "task.env.env_id"),
         steps=steps,
     )
 
@@ -284,7 +303,9 @@ class RewardLearning:
         window = window or {}
         # passing stage k = reaching stage k + 1: reach_<stage names> in stage order, then success
         passed = [key for key in window if key.startswith("train/reach_")] + ["train/success_rate"]
-        with torch.random.fork_rng(devices=[]):  # a diagnostic: leaves the run's draws alone
+        device = self.buffers.device
+        cuda = [device.index or 0] if device.type == "cuda" else []
+        with torch.random.fork_rng(devices=cuda):  # a diagnostic: leaves the run's draws alone
             failures = self.buffers.sample(256)["failure", "observation"]
         for k in range(n):
             if not bool(has[k]):
@@ -414,20 +435,57 @@ def make_replay_buffer(
 
 
 # ----------------------------------------------------------------------- checkpoint
+class _ManifestRotation(CheckpointRotation):
+    """torchrl's rotation, with the new checkpoint's manifest written before anything is pruned.
+
+    torchrl's ``save`` publishes the checkpoint, then prunes; pruning here first records
+    the newest checkpoint (:func:`torchrl_drs.rundir.write_manifest`), then keeps the
+    newest ``keep_last`` checkpoints that have a manifest and removes the rest (an
+    unrecorded one, left by a kill before its manifest, is never verified and is not
+    counted). torchrl has no hook between publication and pruning; ``_all_records``,
+    ``_latest_per_step`` and ``_remove_atomically`` are its own helpers.
+    """
+
+    _saving: int | None = None  # the step ``save`` is publishing
+
+    def save(self, checkpoint: Checkpoint, *, step: int, **kwargs: Any) -> Path:
+        self._saving = step
+        try:
+            return super().save(checkpoint, step=step, **kwargs)  # publishes, then prunes
+        finally:
+            self._saving = None
+
+    def prune(self) -> tuple[Path, ...]:
+        records = self._latest_per_step(self._all_records())
+        for record in records:
+            if record.step == self._saving:  # the checkpoint ``save`` just published
+                write_manifest(record.path)
+        recorded = [r for r in records if (r.path / MANIFEST).is_file()]
+        keep = {r.path for r in recorded[-self.keep_last :]}
+        removed = []
+        for record in self._all_records():
+            if record.path not in keep:
+                self._remove_atomically(record.path)
+                removed.append(record.path)
+        return tuple(removed)
+
+
 class VerifiedCheckpointer(RunCheckpointer):
     """torchrl's :class:`~torchrl.checkpoint.RunCheckpointer` that records what each checkpoint holds.
 
-    Right after torchrl publishes a checkpoint, :func:`torchrl_drs.rundir.write_manifest`
-    records every file's size and CRC-32 beside it (torchrl records none), so a resume
-    (:func:`torchrl_drs.rundir.find_intact_checkpoint`) can tell a damaged checkpoint
-    from an intact one.
+    Each checkpoint gets its manifest (every file's size and CRC-32,
+    :func:`torchrl_drs.rundir.write_manifest`; torchrl records none) as soon as torchrl
+    has published it and before older ones are pruned, so a kill at any moment leaves
+    at least one checkpoint a resume (:func:`torchrl_drs.rundir.find_intact_checkpoint`)
+    can verify.
     """
 
-    def save(self, step: int, *, force: bool = False) -> Path | None:
-        path = super().save(step, force=force)
-        if path is not None:
-            write_manifest(path)
-        return path
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        if self.rotation is not None:
+            self.rotation = _ManifestRotation(
+                self.rotation.directory, keep_last=self.rotation.keep_last
+            )
 
 
 def make_checkpointer(
@@ -517,7 +575,19 @@ def restore_or_load_demos(
     Examples:
         >>> resumed = restore_or_load_demos(cfg, checkpointer, state, env, learning, device)  # doctest: +SKIP
     """
-    if checkpointer.restore(map_location=device):
+    try:
+        restored = checkpointer.restore(map_location=device)
+    except ValueError as err:
+        if "parameter group" not in str(err) or learning is None:
+            raise
+        raise RuntimeError(
+            f"cannot resume {checkpointer.resume_path}: its discriminator optimiser state "
+            f"does not fit this version ({err}). Run checkpoints written before 0.2 hold one "
+            "stacked parameter per layer for all heads; since 0.2 each head has its own "
+            "(and its own Adam state). Fix: finish that run with the version that started "
+            "it, or start over (its reward.pt artifacts still load)."
+        ) from err
+    if restored:
         run_state.resumes += 1
         if learning is not None:
             learning.buffers.drop_pending()  # the envs restart: episodes in flight are lost

@@ -376,10 +376,20 @@ def record_scripted_demos(
         max_episode_steps=max_episode_steps,
         **env_kwargs,
     )
+    models = [str(m) for m in getattr(env.unwrapped, "all_model_ids", [])]
+    if not allow_missing_models and models and num < len(models):
+        env.close()
+        raise ValueError(
+            f"record_scripted_demos: num={num} demos cannot cover the {len(models)} models of "
+            f"{env_id} ({env_kwargs}). Fix: num >= {len(models)}, or allow_missing_models=True."
+        )
+    # recorded under a temporary name, renamed onto ``out`` only when the set is complete:
+    # a refused or failed recording leaves an existing file as it was
+    partial = out.with_name(f".{out.stem}.partial.h5")
     env = RecordEpisode(
         env,
         output_dir=str(out.parent),
-        trajectory_name=out.stem,
+        trajectory_name=partial.stem,
         save_video=False,
         save_on_reset=False,
         source_type="scripted",
@@ -387,12 +397,6 @@ def record_scripted_demos(
     )
     base = env.unwrapped
     max_attempts = max_attempts if max_attempts is not None else 3 * num + 10
-    models = [str(m) for m in getattr(base, "all_model_ids", [])]
-    if not allow_missing_models and models and num < len(models):
-        raise ValueError(
-            f"record_scripted_demos: num={num} demos cannot cover the {len(models)} models of "
-            f"{env_id} ({env_kwargs}). Fix: num >= {len(models)}, or allow_missing_models=True."
-        )
     quota = -(-num // len(models)) if stratify and models else None
     per_model: dict[str, int] = dict.fromkeys(models, 0)
     low = torch.as_tensor(base.single_action_space.low, dtype=torch.float32)
@@ -438,8 +442,12 @@ def record_scripted_demos(
                 env.flush_trajectory(save=False)
             if verbose and attempts % 10 == 0:
                 print(f"  {done}/{num} demos, {attempts} attempts")
-    finally:
+    except BaseException:
         env.close()
+        partial.unlink(missing_ok=True)
+        partial.with_suffix(".json").unlink(missing_ok=True)
+        raise
+    env.close()  # RecordEpisode writes the .json here
     seconds = time.perf_counter() - t0
     stats: dict[str, Any] = {
         "demos": float(done),
@@ -454,14 +462,16 @@ def record_scripted_demos(
         if verbose:
             print(f"  demos per model: {per_model}")
         if missing and not allow_missing_models:
-            out.unlink(missing_ok=True)
-            out.with_suffix(".json").unlink(missing_ok=True)
+            partial.unlink(missing_ok=True)
+            partial.with_suffix(".json").unlink(missing_ok=True)
             raise RuntimeError(
                 f"record_scripted_demos: no demo of {len(missing)} of the {len(per_model)} models "
                 f"({missing[:8]}): the set would leave them out of the top stage buffer. "
                 "Fix: raise max_attempts, improve the policy for those models, or keep the set "
                 "as it is (allow_missing_models=True; drs-demos --allow-missing-models)."
             )
+    os.replace(partial, out)
+    os.replace(partial.with_suffix(".json"), out.with_suffix(".json"))
     if verbose:
         print(
             f"wrote {out} (+ .json): {done} demos in {attempts} attempts "

@@ -156,7 +156,8 @@ def discriminator_step(
         True
     """
     disc = loss.discriminator
-    if bool(disc.done.all()) or not bool(buffers.has_data().any()):
+    # no head both open and with data (e.g. the trained ones done, the rest still empty)
+    if not bool((buffers.has_data() & ~disc.done.cpu()).any()):
         return None
     out = loss(buffers.sample(batch_size))
     if not torch.isfinite(out["loss_discriminator"]):
