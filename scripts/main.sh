@@ -3,7 +3,7 @@
 # navigation experiment (paper appendix G.1) on the CPU: one-stage DrS reward
 # learning on map A, reuse on map B against the sparse reward and the stage-offset
 # control, 3 seeds each; prints the table and writes curves.png / reward_map.png.
-# About 30 min on 2 cores at the default budget. Extra arguments go to the job
+# 12-30 min on 2 cores at the default budget. Extra arguments go to the job
 # (--help; e.g. `--seeds 1 --learn-steps 100000 --reuse-steps 100000` for a short look).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
