@@ -157,3 +157,14 @@ def test_drs_demos_reads_the_registry(tmp_path: Path) -> None:
     assert proc.returncode == 2 and "Did you mean 'pick_place'" in proc.stderr
     proc = subprocess.run([str(exe), "navigation"], capture_output=True, text=True, timeout=300)
     assert proc.returncode == 2 and "no scripted demonstrator" in proc.stderr
+
+
+@pytest.mark.parametrize("task", ["pick_place_test", "turn_faucet_train", "open_cabinet_door_test"])
+def test_shipped_set_configs_pick_reconfiguration_by_device(task: str) -> None:
+    # a CPU env reconfigures on its own resets; a GPU env cannot on partial resets
+    assert _task(task, "device=cpu").task.env.reconfiguration_freq == 4
+    assert _task(task, "device=cuda").task.env.reconfiguration_freq == 0
+    assert (
+        _task(task, "device=cuda", "task.env.reconfiguration_freq=2").task.env.reconfiguration_freq
+        == 2
+    )

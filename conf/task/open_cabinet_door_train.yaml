@@ -16,4 +16,6 @@ family: open_cabinet_door
 env:
   cabinets: generated
   split: train
-  reconfiguration_freq: 4    # a new cabinet and door every 4 episodes per CPU env
+  # CPU: a new cabinet and door every 4 episodes per env (rebuilding a scene costs ~0.5 s);
+  # GPU (device=cuda): 0, partial resets cannot reconfigure (each scene keeps its model)
+  reconfiguration_freq: ${by_device:4,0}

@@ -14,6 +14,7 @@ family: pick_place
 env:
   objects: generated
   split: train
-  # A new object every 4 episodes per CPU env: reconfiguring (rebuilding the scene) costs
-  # ~0.5 s, a third of a 100-step episode on a CPU; 1 = a new object every episode.
-  reconfiguration_freq: 4
+  # CPU: a new object every 4 episodes per env (rebuilding a scene costs ~0.5 s, a third
+  # of a 100-step episode; 1 = a new object every episode);
+  # GPU (device=cuda): 0, partial resets cannot reconfigure (each scene keeps its model)
+  reconfiguration_freq: ${by_device:4,0}

@@ -13,4 +13,6 @@ family: turn_faucet
 env:
   faucets: generated
   split: train
-  reconfiguration_freq: 4    # a new faucet every 4 episodes per CPU env (rebuilding costs ~0.5 s)
+  # CPU: a new faucet every 4 episodes per env (rebuilding a scene costs ~0.5 s);
+  # GPU (device=cuda): 0, partial resets cannot reconfigure (each scene keeps its model)
+  reconfiguration_freq: ${by_device:4,0}

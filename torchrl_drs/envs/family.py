@@ -360,10 +360,19 @@ def _family_resolver(field_name: str, *, _parent_: Any) -> Any:
     )
 
 
-def register_resolver() -> None:
-    """Registers the OmegaConf resolver ``${family:<field>}`` (done on ``import torchrl_drs``).
+def _device_resolver(on_cpu: Any, on_gpu: Any, *, _root_: Any) -> Any:
+    device = str(_root_.get("device") or "cpu") if hasattr(_root_, "get") else "cpu"
+    return on_gpu if device.startswith("cuda") else on_cpu
 
-    It reads a field of the family named by the nearest enclosing ``family`` key.
+
+def register_resolver() -> None:
+    """Registers the OmegaConf resolvers of the task configs (done on ``import torchrl_drs``).
+
+    ``${family:<field>}`` reads a field of the family named by the nearest enclosing
+    ``family`` key; ``${by_device:<cpu value>,<gpu value>}`` picks by the run's
+    ``device`` (``cuda...``: the second), for options that differ between ManiSkill's
+    CPU and GPU simulation (``reconfiguration_freq``: a CPU env reconfigures on its
+    own resets, a GPU env only on full ones).
 
     Examples:
         >>> from omegaconf import OmegaConf
@@ -372,7 +381,10 @@ def register_resolver() -> None:
         ...     "horizon": "${family:horizon}", "indicators": "${family:indicators}"}})
         >>> cfg.task.horizon, dict(cfg.task.indicators)
         (100, {'grasped': 'is_grasped', 'placed': 'is_placed'})
+        >>> OmegaConf.create({"device": "cuda", "f": "${by_device:4,0}"}).f
+        0
     """
     from omegaconf import OmegaConf
 
     OmegaConf.register_new_resolver("family", _family_resolver, replace=True)
+    OmegaConf.register_new_resolver("by_device", _device_resolver, replace=True)
