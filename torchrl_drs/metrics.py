@@ -158,9 +158,13 @@ class LoggingWindow:
         highest, returns = self.episodes.pop()
         metrics = {}
         for key, values in self.values.items():
-            mean = torch.nanmean(torch.stack([torch.as_tensor(v).double().cpu() for v in values]))
-            if not torch.isnan(mean):  # all NaN: e.g. a head that was never active
-                metrics[key] = mean.item()
+            tensors = [torch.as_tensor(v) for v in values]
+            # on the values' own device, then one read per key (not one copy per value)
+            device = next((t.device for t in tensors if t.device.type != "cpu"), None)
+            stacked = torch.stack([t.to(device or "cpu", torch.float64) for t in tensors])
+            mean = torch.nanmean(stacked).item()
+            if not math.isnan(mean):  # all NaN: e.g. a head that was never active
+                metrics[key] = mean
         self.values.clear()
         metrics.update(reach_metrics("train", highest, self.names))
         if returns.numel():
