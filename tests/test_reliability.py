@@ -4,6 +4,7 @@ reuse that checks the whole artifact, and the notes a run prints."""
 from __future__ import annotations
 
 import csv
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -171,6 +172,10 @@ def test_a_gpu_sized_algo_on_the_cpu_says_what_it_is_in_for(tmp_path, capsys):
     train(cfg, tmp_path)
     err = capsys.readouterr().err
     assert "algo=sac is sized for a GPU" in err and "env steps/s" in err and "algo=sac_cpu" in err
+    # judged once, on a window that began after learning_starts=256 (updates included)
+    assert err.count("sized for a GPU") == 1
+    start = int(re.search(r"env steps (\d+)-\d+ \(updates included\)", err).group(1))
+    assert start >= 256
     train(_cfg("learn", "total_steps=512", "checkpoint.every=512"), tmp_path / "b")
     assert "sized for a GPU" not in capsys.readouterr().err
 

@@ -345,21 +345,30 @@ def _note_gpu_sized_on_cpu(
     device: torch.device,
     state: RunState,
     metrics: Mapping[str, float],
-    first: bool,
-) -> None:
-    """After the first window: one line when a GPU-sized algo (``algo.sized_for: gpu``) runs on a CPU."""
-    if not first or device.type != "cpu" or cfg.algo.get("sized_for") != "gpu":
-        return
+    window_start: int,
+) -> bool:
+    """One line when a GPU-sized algo (``algo.sized_for: gpu``) runs on a CPU; True once judged.
+
+    Judged on the first window that began at or after ``learning_starts``: earlier
+    windows hold start-up, the step-0 evaluation and no updates, so their rate says
+    nothing about the run's pace (a 16-step first window once predicted 76 h for a
+    run that took 1.5 h).
+    """
+    if device.type != "cpu" or cfg.algo.get("sized_for") != "gpu":
+        return True
+    if window_start < cfg.algo.collector.learning_starts:
+        return False
     rate = metrics.get("time/window_env_steps_per_s", float("nan"))
     hours = (cfg.total_steps - state.step) / max(rate, 1e-9) / 3600
     print(
-        f"[drs] note: algo={cfg.algo.name} is sized for a GPU; on this CPU the first window ran at "
-        f"{rate:.0f} env steps/s, so the remaining {cfg.total_steps - state.step} of "
+        f"[drs] note: algo={cfg.algo.name} is sized for a GPU; on this CPU env steps "
+        f"{window_start}-{state.step} (updates included) ran at {rate:.0f} env steps/s, so the remaining {cfg.total_steps - state.step} of "
         f"total_steps={cfg.total_steps} would take about {hours:.1f} h. On a CPU, use algo=sac_cpu "
         "(sized for the pure-torch tasks) or shrink this one (algo.replay.batch_size=256 "
         "algo.agent.hidden=128 algo.agent.depth=2). The run goes on as configured.",
         file=sys.stderr,
     )
+    return True
 
 
 def _progress_bar(cfg: DictConfig, state: RunState) -> Any:
@@ -446,9 +455,9 @@ def _train(cfg: DictConfig, run_dir: Path, resume_path: Path | None) -> dict[str
                 collector.update_policy_weights_()
                 bar.update(batch.numel())
                 if state.step >= state.next_log:
+                    window_start = window.clock.steps_at_window
                     last.update(log_window(state, window, writers, log_every, learning, evaluation))
-                    _note_gpu_sized_on_cpu(cfg, device, state, last, first=not noted)
-                    noted = True
+                    noted = noted or _note_gpu_sized_on_cpu(cfg, device, state, last, window_start)
                     bar.set_postfix_str(_progress_text(last, window.names), refresh=False)
                 checkpointer.save(state.step)
                 if sigterm["set"]:
