@@ -164,6 +164,9 @@ def test_shipped_set_configs_pick_reconfiguration_by_device(task: str) -> None:
     # a CPU env reconfigures on its own resets; a GPU env cannot on partial resets
     assert _task(task, "device=cpu").task.env.reconfiguration_freq == 4
     assert _task(task, "device=cuda").task.env.reconfiguration_freq == 0
+    # ...so on the GPU all episodes are cut every 2000 batch steps for new models
+    assert _task(task, "device=cpu").task.env.reconfigure_every == 0
+    assert _task(task, "device=cuda").task.env.reconfigure_every == 2000
     assert (
         _task(task, "device=cuda", "task.env.reconfiguration_freq=2").task.env.reconfiguration_freq
         == 2

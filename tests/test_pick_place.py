@@ -323,3 +323,41 @@ def test_evaluation_says_how_many_models_it_covered():
     out = evaluate(env, None, 6, 5, ["grasped", "placed", "success"])  # random actions
     assert out["eval/episodes"] == 6 and 2 <= out["eval/models"] <= 6
     env.close()
+
+
+def test_an_env_that_keeps_its_models_gets_new_ones_by_truncation_and_in_evaluation():
+    """The GPU path for model variety (reconfiguration_freq=0), on CPU envs that behave alike."""
+    from torchrl_drs.builders import make_env
+    from torchrl_drs.metrics import evaluate
+
+    keep = ["task.env.reconfiguration_freq=0", "task.env.max_episode_steps=50"]
+    cfg = _cfg("learn", "task=pick_place_test", *keep, "task.env.reconfigure_every=3")
+    env = make_env(cfg, 2, seed=0)
+    base = env.base_env
+    assert base.reconfigures_itself and base.reconfigure_every == 3
+    first = base.model_ids
+    roll = env.rollout(7, break_when_any_done=False)  # torchrl resets the done envs itself
+    truncated = roll["next", "truncated"][..., 0]
+    assert truncated[:, 2].all() and truncated[:, 5].all()  # every episode, every 3 steps
+    assert not truncated[:, [0, 1, 3, 4, 6]].any() and not roll["next", "terminated"].any()
+    assert base.model_ids != first  # the full reset after the truncation drew new models
+    env.close()
+
+    # without reconfigure_every the scenes keep their models, also across full resets...
+    env = make_env(_cfg("learn", "task=pick_place_test", *keep), 2, seed=0)
+    base = env.base_env
+    assert not base.reconfigures_itself
+    first = base.model_ids
+    env.reset()
+    assert base.model_ids == first
+    # ...but evaluation asks for new ones every round, and says how many it covered
+    out = evaluate(env, None, 6, 3, ["grasped", "placed", "success"])  # random actions
+    assert out["eval/models"] >= 4  # 3 rounds x 2 scenes (of 256 test shapes), not 2
+    env.close()
+
+
+def test_reconfigure_every_is_checked():
+    from torchrl_drs.envs import ManiSkillEnv
+
+    with pytest.raises(ValueError, match="reconfigure_every must be an int >= 0"):
+        ManiSkillEnv(pp.ENV_ID, 1, reconfigure_every=-1)

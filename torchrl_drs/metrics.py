@@ -243,7 +243,9 @@ def evaluate(
     env's own reward) averaged over the episodes, and ``eval/models``: how many
     distinct models (objects, faucets, cabinets) those episodes ran on, for envs that
     report them (:attr:`~torchrl_drs.envs.ManiSkillEnv.model_ids`), so an evaluation
-    number says what it rests on.
+    number says what it rests on. An env with a model set that does not reconfigure
+    on its own (a GPU env, ``reconfiguration_freq=0``) is asked to load new models
+    before every round (:meth:`~torchrl_drs.envs.ManiSkillEnv.request_reconfigure`).
 
     Examples:
         >>> from torchrl_drs.trainer import make_env
@@ -253,8 +255,17 @@ def evaluate(
     n_envs = env.batch_size[0] if env.batch_size else 1
     highest, returns, models = [], [], set()
     base = getattr(env, "base_env", env)
+    # an env with a model set that never reconfigures on its own (a GPU env) would run
+    # every round, and every evaluation, on the same n_envs models: new ones each round
+    renew = (
+        hasattr(base, "request_reconfigure")
+        and not base.reconfigures_itself
+        and any(m is not None for m in base.model_ids)
+    )
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for r in range(math.ceil(episodes / n_envs)):
+            if renew:
+                base.request_reconfigure()
             td = env.reset()  # what rollout's auto_reset does, so the models can be read
             ids = getattr(base, "model_ids", None)
             models.update(m for m in (ids or [])[: episodes - r * n_envs] if m is not None)

@@ -17,5 +17,8 @@ env:
   cabinets: generated
   split: train
   # CPU: a new cabinet and door every 4 episodes per env (rebuilding a scene costs ~0.5 s);
-  # GPU (device=cuda): 0, partial resets cannot reconfigure (each scene keeps its model)
+  # GPU (device=cuda): 0, partial resets cannot reconfigure; instead every 2000 batch
+  # steps (20 episodes) all episodes are truncated and the full reset that follows
+  # draws a new cabinet and door for every scene (ManiSkillEnv reconfigure_every)
   reconfiguration_freq: ${by_device:4,0}
+  reconfigure_every: ${by_device:0,2000}

@@ -16,5 +16,8 @@ env:
   split: train
   # CPU: a new object every 4 episodes per env (rebuilding a scene costs ~0.5 s, a third
   # of a 100-step episode; 1 = a new object every episode);
-  # GPU (device=cuda): 0, partial resets cannot reconfigure (each scene keeps its model)
+  # GPU (device=cuda): 0, partial resets cannot reconfigure; instead every 2000 batch
+  # steps (20 episodes) all episodes are truncated and the full reset that follows
+  # draws a new object for every scene (ManiSkillEnv reconfigure_every)
   reconfiguration_freq: ${by_device:4,0}
+  reconfigure_every: ${by_device:0,2000}

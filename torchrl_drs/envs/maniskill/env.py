@@ -325,6 +325,17 @@ class ManiSkillEnv(EnvBase):
     ManiSkill seed reproduces them). ``seed=None`` draws the seed from torch's global
     generator.
 
+    **Model variety.** Tasks with a model set (objects, faucets, cabinets) draw one
+    model per scene at each reconfiguration (ManiSkill's per-scene
+    ``_batched_episode_rng`` choice). CPU envs reconfigure on their own resets with
+    ManiSkill's ``reconfiguration_freq``. A GPU env cannot reconfigure on a partial
+    reset, so with ``reconfiguration_freq=0`` each scene would keep its first model for
+    the whole run; ``reconfigure_every=N`` ends every episode (``truncated``) after
+    ``N`` batch steps, and torchrl's full reset that follows draws new models for all
+    scenes. :meth:`request_reconfigure` asks for it at the next full reset (evaluation
+    does, every round, on envs that do not reconfigure themselves). :attr:`model_ids`
+    says which model each scene simulates.
+
     **Video.** ``record_video=<folder>`` renders env 0 after every reset and step
     (ManiSkill's ``render_rgb_array``; on a machine without a GPU this is software
     Vulkan and slow, see ``docs/platform.md``) and writes one ``episode_NNNN.mp4`` (or
@@ -349,6 +360,9 @@ class ManiSkillEnv(EnvBase):
         record_video (str or PathLike, optional): folder for env 0's episode videos.
         video_format (str): ``"mp4"`` or ``"gif"``. Defaults to ``"mp4"``.
         video_fps (float, optional): defaults to the task's control frequency.
+        reconfigure_every (int): every this many batch steps, every env's episode is
+            truncated and the full reset that follows loads new models (see "Model
+            variety"). ``0`` (default): never.
         **env_kwargs: passed to ``gymnasium.make`` (so to ManiSkill), e.g.
             ``max_episode_steps``, ``robot_uids``, ``sim_config``,
             ``reconfiguration_freq``, ``render_backend``,
@@ -397,6 +411,7 @@ class ManiSkillEnv(EnvBase):
         record_video: str | os.PathLike | None = None,
         video_format: str = "mp4",
         video_fps: float | None = None,
+        reconfigure_every: int = 0,
         **env_kwargs: Any,
     ) -> None:
         # --- argument checks that need no simulator (cheap, before any import) ---
@@ -405,6 +420,13 @@ class ManiSkillEnv(EnvBase):
         if reward_mode not in REWARD_MODES:
             raise ValueError(
                 f"reward_mode must be one of {list(REWARD_MODES)}, got {reward_mode!r}."
+            )
+        if isinstance(reconfigure_every, bool) or not isinstance(reconfigure_every, int) or (
+            reconfigure_every < 0
+        ):
+            raise ValueError(
+                f"reconfigure_every must be an int >= 0 (batch steps between forced "
+                f"reconfigurations; 0: never), got {reconfigure_every!r}."
             )
         if video_format not in VIDEO_FORMATS:
             raise ValueError(
@@ -461,6 +483,9 @@ class ManiSkillEnv(EnvBase):
         self._gpu = gpu
         self._video: EpisodeVideoWriter | None = None
         self._subs: list[_SubEnv] = []
+        self.reconfigure_every = reconfigure_every
+        self._steps_since_reconfigure = 0
+        self._reconfigure_next = False
 
         kwargs = dict(obs_mode=obs_mode, reward_mode=reward_mode, sim_backend=backend, **env_kwargs)
         subs = self._subs
@@ -610,6 +635,30 @@ class ManiSkillEnv(EnvBase):
         # step, and a non_blocking device-to-host copy would need a stream sync first.
         return value.to(self.device) if self._to_out else value
 
+    def request_reconfigure(self) -> None:
+        """Makes the next full reset load new models (ManiSkill's ``reconfigure=True``).
+
+        A partial reset cannot reconfigure on the GPU, so the request waits for a reset
+        of the whole batch (:func:`~torchrl_drs.metrics.evaluate` does one per round).
+
+        Examples:
+            >>> env = ManiSkillEnv("PickCube-v1", num_envs=1, seed=0, max_episode_steps=4)
+            >>> env.request_reconfigure()
+            >>> _ = env.reset()  # rebuilds the scene
+            >>> env.close()
+        """
+        self._reconfigure_next = True
+
+    @property
+    def reconfigures_itself(self) -> bool:
+        """Whether the env loads new models without being asked.
+
+        True when every sub-env has ManiSkill's ``reconfiguration_freq > 0`` (CPU envs
+        reconfigure on their own resets) or :attr:`reconfigure_every` is set.
+        """
+        freqs = [getattr(sub.base, "reconfiguration_freq", 0) or 0 for sub in self._subs]
+        return bool(self.reconfigure_every) or bool(freqs and min(freqs) > 0)
+
     @property
     def model_ids(self) -> list[str | None]:
         """The model (object, faucet, cabinet) each env simulates now, ``None`` where the task has none.
@@ -704,6 +753,12 @@ class ManiSkillEnv(EnvBase):
             reward = torch.cat(rewards).to(torch.float32).unsqueeze(-1)
             terminated = torch.cat(terms).unsqueeze(-1)
             truncated = torch.cat(truncs).unsqueeze(-1)
+        self._steps_since_reconfigure += 1
+        if self.reconfigure_every and self._steps_since_reconfigure >= self.reconfigure_every:
+            # every episode ends here (truncated, not terminated: bootstrapping goes on), so
+            # that the full reset torchrl does next can load new models (see the class docs)
+            truncated = torch.ones_like(truncated)
+            self._reconfigure_next = True
         out["reward"] = reward
         out["terminated"] = terminated
         out["truncated"] = truncated
@@ -731,6 +786,11 @@ class ManiSkillEnv(EnvBase):
             mask = mask.reshape(self.num_envs).to("cpu", torch.bool)
             if bool(mask.all()):
                 mask = None
+        # a full reset loads new models when one is due (reconfigure_every, or asked for)
+        options = {"reconfigure": True} if mask is None and self._reconfigure_next else None
+        if mask is None:
+            self._reconfigure_next = False
+            self._steps_since_reconfigure = 0
         for sub in self._subs:
             rows = torch.arange(sub.start, sub.start + sub.n)
             local = torch.ones(sub.n, dtype=torch.bool) if mask is None else mask[sub.rows]
@@ -739,9 +799,9 @@ class ManiSkillEnv(EnvBase):
             idx = rows[local]
             seeds = [self._next_seed(int(i)) for i in idx]
             if sub.n == 1:
-                obs, info = sub.env.reset(seed=seeds[0])
+                obs, info = sub.env.reset(seed=seeds[0], options=options)
             elif bool(local.all()):
-                obs, info = sub.env.reset(seed=seeds)
+                obs, info = sub.env.reset(seed=seeds, options=options)
             else:
                 # ManiSkill 3.0.1 mishandles seed lists on partial resets (it replaces the
                 # whole batch's seed arrays); its unseeded partial reset draws the initial
