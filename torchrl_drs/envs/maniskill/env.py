@@ -421,8 +421,10 @@ class ManiSkillEnv(EnvBase):
             raise ValueError(
                 f"reward_mode must be one of {list(REWARD_MODES)}, got {reward_mode!r}."
             )
-        if isinstance(reconfigure_every, bool) or not isinstance(reconfigure_every, int) or (
-            reconfigure_every < 0
+        if (
+            isinstance(reconfigure_every, bool)
+            or not isinstance(reconfigure_every, int)
+            or (reconfigure_every < 0)
         ):
             raise ValueError(
                 f"reconfigure_every must be an int >= 0 (batch steps between forced "
