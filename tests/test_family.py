@@ -171,3 +171,14 @@ def test_shipped_set_configs_pick_reconfiguration_by_device(task: str) -> None:
         _task(task, "device=cuda", "task.env.reconfiguration_freq=2").task.env.reconfiguration_freq
         == 2
     )
+
+
+def test_demo_options_a_family_writer_lacks_are_refused_not_ignored(tmp_path: Path) -> None:
+    from torchrl_drs.cli import demos
+
+    with pytest.raises(SystemExit) as err:
+        demos(["point_pick_place", "--num", "2", "--action-noise", "0.3", "--out", "x.pt"])
+    assert err.value.code == 2
+    with pytest.raises(ValueError, match="own writer"):
+        get_family("point_pick_place").make_demos(2, tmp_path / "d.pt", action_noise=0.3)
+    assert not (tmp_path / "d.pt").exists()

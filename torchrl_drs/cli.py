@@ -126,6 +126,22 @@ def demos(argv: list[str] | None = None) -> None:
         if family.asset_option is None:
             parser.error(f"--assets: task family {family.name!r} has no model sets.")
         env_kwargs[family.asset_option] = args.assets
+    if family.demo_writer is not None:
+        given = [
+            flag
+            for flag, on in (
+                ("--action-noise", args.action_noise != 0),
+                ("--no-stratify", not args.stratify),
+                ("--allow-missing-models", args.allow_missing_models),
+            )
+            if on
+        ]
+        if given:
+            parser.error(
+                f"{', '.join(given)}: task family {family.name!r} writes its demos with its own "
+                "writer, which has no such option (they apply to the scripted recorder of the "
+                "ManiSkill families). Fix: leave them out."
+            )
     suffix = ".pt" if family.demo_writer is not None else ".h5"
     out = args.out or f"demos/{family.name}_{args.split}{suffix}"
     try:

@@ -209,6 +209,13 @@ class TaskFamily:
             env_kwargs[self.split_option] = self.splits[split]
         common = dict(seed=seed, max_attempts=max_attempts, verbose=verbose)
         if self.demo_writer is not None:
+            if action_noise or stratify or not allow_missing_models:
+                raise ValueError(
+                    f"task family {self.name!r} writes its demos with its own writer, which "
+                    "has no action_noise / stratify / allow_missing_models (got "
+                    f"{action_noise=}, {stratify=}, {allow_missing_models=}). Fix: leave them "
+                    "at their defaults."
+                )
             return self.demo_writer(num, out, **common, **env_kwargs)
         if self.scripted_policy is None or self.env_id is None:
             raise ValueError(
