@@ -114,12 +114,18 @@ def demos(argv: list[str] | None = None) -> None:
         action="store_true",
         help="keep a set that leaves some of the family's models without a demo",
     )
+    parser.add_argument(
+        "--agent",
+        default=None,
+        help="a drs-learn / drs-reuse run directory: record its trained agent's successful "
+        "episodes instead of the script's (the paper's demos came from RL agents)",
+    )
     args = parser.parse_args(argv)
     try:
         family = get_family(args.family)
     except KeyError as err:
         parser.error(str(err.args[0]))
-    if family.scripted_policy is None and family.demo_writer is None:
+    if family.scripted_policy is None and family.demo_writer is None and args.agent is None:
         parser.error(f"task family {family.name!r} has no scripted demonstrator.")
     env_kwargs = {}
     if args.assets is not None:
@@ -133,6 +139,7 @@ def demos(argv: list[str] | None = None) -> None:
                 ("--action-noise", args.action_noise != 0),
                 ("--no-stratify", not args.stratify),
                 ("--allow-missing-models", args.allow_missing_models),
+                ("--agent", args.agent is not None),
             )
             if on
         ]
@@ -156,13 +163,14 @@ def demos(argv: list[str] | None = None) -> None:
                     action_noise=args.action_noise,
                     stratify=args.stratify,
                     allow_missing_models=args.allow_missing_models,
+                    agent=args.agent,
                 )
                 if family.demo_writer is None
                 else {}
             ),
             **env_kwargs,
         )
-    except (ValueError, RuntimeError) as err:
+    except (ValueError, RuntimeError, FileNotFoundError) as err:
         parser.error(str(err))
 
 

@@ -15,6 +15,7 @@ import torch
 from tensordict import TensorDict, TensorDictBase
 
 __all__ = [
+    "AgentDemonstrator",
     "UnsafePickleError",
     "load_maniskill_demos",
     "load_reference_demos",
@@ -301,6 +302,61 @@ def _to_torch(d: Any) -> Any:
     return torch.as_tensor(np.asarray(d))[None]
 
 
+class AgentDemonstrator:
+    """A trained agent as the demonstrator of :func:`record_scripted_demos` (the paper's demos).
+
+    The paper recorded its demos from RL agents trained with a dense reward; a scripted
+    policy leaves a signature a discriminator can learn instead of task progress
+    (``docs/findings.md``). Called as ``demonstrator(unwrapped_env, phase)``, it returns
+    the agent's greedy action on the observation the trainer gave it: ManiSkill's
+    state (``get_obs()``, what :class:`~torchrl_drs.envs.ManiSkillEnv` returns) with
+    the stage indicators appended by ``stages`` (the run's
+    :class:`~torchrl_drs.stages.StageIndicatorTransform`, fed ManiSkill's
+    ``evaluate()``), and the phase unchanged.
+
+    Args:
+        policy: the agent's acting module (``agent.policy``, e.g. from
+            :func:`~torchrl_drs.agents.load_agent`), reading ``"observation"`` and
+            writing ``"action"``.
+        stages: the transform that appended the indicators to the agent's observation
+            in training; ``None`` for an agent trained on the bare observation.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.data import Bounded
+        >>> from torchrl_drs.agents import SACAgent
+        >>> agent = SACAgent(3, Bounded(-1.0, 1.0, shape=(2,)), hidden=8, depth=1)
+        >>> class Env:  # what the recorder passes: an unwrapped ManiSkill env
+        ...     def get_obs(self):
+        ...         return torch.zeros(1, 3)
+        >>> action, phase = AgentDemonstrator(agent.policy)(Env(), 0)
+        >>> action.shape, phase
+        (torch.Size([1, 2]), 0)
+    """
+
+    def __init__(self, policy: Any, stages: Any = None) -> None:
+        self.policy = policy
+        self.stages = stages
+
+    def __call__(self, base: Any, phase: Any) -> tuple[torch.Tensor, Any]:
+        from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+        obs = base.get_obs()
+        if not isinstance(obs, torch.Tensor):
+            raise TypeError(
+                f"AgentDemonstrator needs a flat state observation (obs_mode='state'), got "
+                f"{type(obs).__name__}."
+            )
+        td = TensorDict({"observation": obs.float()}, batch_size=[obs.shape[0]])
+        if self.stages is not None:
+            info = base.evaluate()
+            td.update({k: v for k, v in info.items() if isinstance(v, torch.Tensor)})
+            td = self.stages(td)
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            action = self.policy(td)["action"]
+        return action.detach().cpu(), phase
+
+
 def record_scripted_demos(
     env_id: str,
     policy: Any,
@@ -314,6 +370,7 @@ def record_scripted_demos(
     max_episode_steps: int = 100,
     verbose: bool = True,
     source_desc: str = "scripted",
+    source_type: str = "scripted",
     action_noise: float = 0.0,
     stratify: bool = False,
     allow_missing_models: bool = True,
@@ -340,6 +397,9 @@ def record_scripted_demos(
     ``ceil(num / n_models)`` demos of a model, so the set covers the models evenly;
     ``allow_missing_models=False`` refuses a set that leaves a model of the env's
     set out (e.g. a door the script never opens), naming those models.
+
+    ``source_type`` / ``source_desc`` go into the trajectory file's metadata
+    (``"scripted"`` or ``"rl"`` for an :class:`AgentDemonstrator`, and which policy).
 
     Returns:
         ``{"demos", "attempts", "success_rate", "seconds", "steps_per_demo",
@@ -392,7 +452,7 @@ def record_scripted_demos(
         trajectory_name=partial.stem,
         save_video=False,
         save_on_reset=False,
-        source_type="scripted",
+        source_type=source_type,
         source_desc=source_desc,
     )
     base = env.unwrapped
@@ -407,9 +467,9 @@ def record_scripted_demos(
         while done < num:
             if attempts >= max_attempts:
                 raise RuntimeError(
-                    f"record_scripted_demos: only {done} of {num} scripted episodes of {env_id} "
-                    f"succeeded in {attempts} attempts ({env_kwargs}). Fix: raise max_attempts, "
-                    "or improve the policy for these models."
+                    f"record_scripted_demos: only {done} of {num} episodes of {env_id} by "
+                    f"{source_desc} succeeded in {attempts} attempts ({env_kwargs}). Fix: raise "
+                    "max_attempts, or improve the policy for these models."
                 )
             _, info = env.reset(seed=seed + attempts)
             attempts += 1

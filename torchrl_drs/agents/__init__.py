@@ -10,9 +10,10 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.data import TensorSpec
 
 from torchrl_drs.agents.dqn import DQNAgent
+from torchrl_drs.agents.loading import load_agent
 from torchrl_drs.agents.sac import SACAgent, TanhLogStd
 
-__all__ = ["Agent", "DQNAgent", "SACAgent", "TanhLogStd", "make_agent"]
+__all__ = ["Agent", "DQNAgent", "SACAgent", "TanhLogStd", "load_agent", "make_agent"]
 
 
 @runtime_checkable

@@ -170,6 +170,7 @@ class TaskFamily:
         action_noise: float = 0.0,
         stratify: bool = False,
         allow_missing_models: bool = True,
+        agent: str | Path | None = None,
         **env_kwargs: Any,
     ) -> dict[str, Any]:
         """Writes ``num`` (default :attr:`demo_count`) successful scripted demos to ``out``.
@@ -179,7 +180,10 @@ class TaskFamily:
         trajectory); families with a :attr:`demo_writer` use it. ``env_kwargs`` go to
         the env (e.g. ``objects="generated"``); ``action_noise``, ``stratify`` and
         ``allow_missing_models`` to :func:`~torchrl_drs.demos.record_scripted_demos`
-        (ManiSkill families).
+        (ManiSkill families). ``agent``: a run directory whose trained agent
+        (:func:`~torchrl_drs.agents.load_agent`) demonstrates instead of the script
+        (:class:`~torchrl_drs.demos.AgentDemonstrator`; the paper's demos came from RL
+        agents), its run's task being of this family.
 
         Returns:
             ``{"demos", "attempts", "success_rate", "seconds", "steps_per_demo"}``.
@@ -209,6 +213,11 @@ class TaskFamily:
             env_kwargs[self.split_option] = self.splits[split]
         common = dict(seed=seed, max_attempts=max_attempts, verbose=verbose)
         if self.demo_writer is not None:
+            if agent is not None:
+                raise ValueError(
+                    f"task family {self.name!r} writes its demos with its own writer, which "
+                    "cannot record an agent (agent= is for the ManiSkill families)."
+                )
             if action_noise or stratify or not allow_missing_models:
                 raise ValueError(
                     f"task family {self.name!r} writes its demos with its own writer, which "
@@ -217,7 +226,34 @@ class TaskFamily:
                     "at their defaults."
                 )
             return self.demo_writer(num, out, **common, **env_kwargs)
-        if self.scripted_policy is None or self.env_id is None:
+        policy: Any = self.scripted_policy
+        source = dict(source_type="scripted")
+        if policy is not None:
+            source["source_desc"] = f"{policy.__module__}.{policy.__qualname__}"
+        if agent is not None:
+            from torchrl_drs.agents import load_agent
+            from torchrl_drs.demos import AgentDemonstrator
+
+            trained, run_cfg = load_agent(agent)
+            if run_cfg.task.get("family") != self.name:
+                raise ValueError(
+                    f"agent={str(agent)!r}: that run trained on task family "
+                    f"{run_cfg.task.get('family')!r}, not {self.name!r}. Fix: pass a run of "
+                    f"a {self.name} task."
+                )
+            mode = run_cfg.task.get("env", {}).get("control_mode", self.control_mode)
+            if mode != self.control_mode:
+                raise ValueError(
+                    f"agent={str(agent)!r}: that run's agent acts in control_mode={mode!r}, the "
+                    f"demos are recorded in {self.control_mode!r}. Fix: a run with the "
+                    "family's control mode."
+                )
+            from torchrl_drs.stages import StageIndicatorTransform
+
+            stages = StageIndicatorTransform(dict(self.indicators), success_key=self.success_key)
+            policy = AgentDemonstrator(trained.policy, stages)
+            source = dict(source_type="rl", source_desc=f"agent of {agent}")
+        if policy is None or self.env_id is None:
             raise ValueError(
                 f"task family {self.name!r} has no scripted demonstrator: record demos with "
                 "your own policy (torchrl_drs.demos.record_scripted_demos) or pass demos=<file>."
@@ -230,7 +266,6 @@ class TaskFamily:
             allow_missing_models=allow_missing_models,
         )
 
-        policy = self.scripted_policy
         if max_attempts is None:
             max_attempts = self.demo_attempts[0] * num + self.demo_attempts[1]
         common["max_attempts"] = max_attempts
@@ -242,7 +277,7 @@ class TaskFamily:
             control_mode=self.control_mode,
             info_keys=self.info_keys,
             max_episode_steps=self.horizon,
-            source_desc=f"{policy.__module__}.{policy.__qualname__}",
+            **source,
             **common,
             **env_kwargs,
         )
