@@ -361,3 +361,22 @@ def test_reconfigure_every_is_checked():
 
     with pytest.raises(ValueError, match="reconfigure_every must be an int >= 0"):
         ManiSkillEnv(pp.ENV_ID, 1, reconfigure_every=-1)
+
+
+def test_seeded_envs_start_on_their_own_models():
+    """Env i's first episode after seeding is gym.make(...).reset(seed=seed + i)'s, model included."""
+    import gymnasium as gym
+
+    from torchrl_drs.envs import ManiSkillEnv
+
+    kw = dict(control_mode="pd_ee_delta_pos", objects="generated", split="test")
+    env = ManiSkillEnv(pp.ENV_ID, 3, seed=5, reconfiguration_freq=4, **kw)
+    env.reset()
+    ids = env.model_ids
+    assert len(set(ids)) > 1  # not one model for all (ManiSkill's construction seeds)
+    for i in range(3):
+        raw = gym.make(pp.ENV_ID, num_envs=1, obs_mode="state", **kw)
+        raw.reset(seed=5 + i)
+        assert ids[i] == raw.unwrapped.model_ids_loaded[0]
+        raw.close()
+    env.close()

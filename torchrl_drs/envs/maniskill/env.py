@@ -701,6 +701,12 @@ class ManiSkillEnv(EnvBase):
         self._seed = seed
         self._seed_rngs = [np.random.default_rng([seed, i]) for i in range(self.num_envs)]
         self._fresh_seed = [True] * self.num_envs
+        # The sub-envs were built (and their models drawn) with ManiSkill's fixed seeds,
+        # the same for every CPU env: a task with a model set loads its models anew at the
+        # next full reset, from the new seeds (so env i's first episode is the one of
+        # gym.make(env_id).reset(seed=seed + i), model included).
+        if any(getattr(sub.base, "model_ids_loaded", None) is not None for sub in self._subs):
+            self._reconfigure_next = True
 
     def _render_env0(self) -> None:
         if self._video is None or not self._video.active:
