@@ -211,3 +211,28 @@ def test_fault_injection_kills_damage_and_resumes(tmp_path):
     assert proc.returncode == 0, proc.stdout[-3000:]
     assert "all checks passed" in proc.stdout
     assert "| checkpoints damaged / detected and skipped | 2 / 2 |" in proc.stdout
+
+
+def test_a_checkpoint_that_would_not_fit_on_the_disk_stops_the_run_with_the_sizes(
+    tmp_path, monkeypatch
+):
+    """On a full disk a memory-mapped write kills the process silently (SIGBUS): check first."""
+    import shutil
+
+    import torchrl_drs.rundir as rundir
+    from torchrl_drs.rundir import find_intact_checkpoint
+
+    real, calls = shutil.disk_usage, []
+
+    def disk_usage(path):  # the disk fills up after the first checkpoint
+        calls.append(path)
+        usage = real(path)
+        return usage if len(calls) == 1 else usage._replace(free=1 << 20)
+
+    monkeypatch.setattr(rundir.shutil, "disk_usage", disk_usage)
+    # total_steps=10**6: a replay buffer preallocated for a million rows, saved whole
+    cfg = _cfg("learn", "total_steps=1000000", "checkpoint.every=512")
+    with pytest.raises(OSError, match=r"checkpoint at step 1024 needs about 0\.\d+ GB") as err:
+        train(cfg, tmp_path / "run")
+    assert "algo.replay.buffer_size" in str(err.value) and "GB is free" in str(err.value)
+    assert find_intact_checkpoint(tmp_path / "run" / "checkpoints").name.endswith("512")

@@ -40,7 +40,7 @@ from torchrl_drs.metrics import Evaluation
 from torchrl_drs.modules import StageDiscriminator
 from torchrl_drs.objectives import DiscriminatorLoss, discriminator_step
 from torchrl_drs.reward import StageRewardTransform
-from torchrl_drs.rundir import MANIFEST, write_manifest
+from torchrl_drs.rundir import MANIFEST, check_disk_space, tensor_bytes, write_manifest
 from torchrl_drs.stages import StageIndicatorTransform
 
 __all__ = [
@@ -449,6 +449,9 @@ class _ManifestRotation(CheckpointRotation):
     _saving: int | None = None  # the step ``save`` is publishing
 
     def save(self, checkpoint: Checkpoint, *, step: int, **kwargs: Any) -> Path:
+        # before writing: a memory-mapped write to a full disk kills the process silently
+        need = tensor_bytes(dict(checkpoint.components))
+        check_disk_space(self.directory, need, f"the checkpoint at step {step}")
         self._saving = step
         try:
             return super().save(checkpoint, step=step, **kwargs)  # publishes, then prunes

@@ -32,6 +32,7 @@ import fcntl
 import json
 import os
 import pickle
+import shutil
 import warnings
 import zlib
 from pathlib import Path
@@ -42,8 +43,10 @@ __all__ = [
     "RunDirLock",
     "RunDirLockedError",
     "UnsafeCheckpointError",
+    "check_disk_space",
     "find_intact_checkpoint",
     "refuse_unsafe_pickles",
+    "tensor_bytes",
     "verify_checkpoint",
     "write_manifest",
 ]
@@ -96,6 +99,76 @@ def refuse_unsafe_pickles(checkpoint: str | os.PathLike) -> None:
                 "checkpoints were not written by torchrl-drs as they are. Fix: resume only "
                 "run directories you trust, or start over with resume=false."
             ) from None
+
+
+def tensor_bytes(components: dict[str, Any]) -> int:
+    """About the bytes of tensors a checkpoint of ``components`` writes (no copies made).
+
+    Counts replay buffer storages as allocated (torchrl saves a whole preallocated
+    storage, not only its filled rows), the storages of a component's ``_buffers``
+    (:class:`~torchrl_drs.buffers.StageBuffers`: at most that, it saves filled rows),
+    and the tensors of modules' and optimizers' state dicts.
+
+    Examples:
+        >>> import torch
+        >>> tensor_bytes({"net": torch.nn.Linear(4, 2), "step": 3})
+        40
+    """
+    import torch
+
+    def storage_bytes(rb: Any) -> int:
+        data = getattr(getattr(rb, "storage", None), "_storage", None)
+        return int(data.bytes()) if data is not None and hasattr(data, "bytes") else 0
+
+    total = 0
+    for value in components.values():
+        total += storage_bytes(value)
+        total += sum(storage_bytes(b) for b in getattr(value, "_buffers", None) or [])
+        if isinstance(value, (torch.nn.Module, torch.optim.Optimizer)):
+            stack: list[Any] = [value.state_dict()]
+            while stack:
+                item = stack.pop()
+                if isinstance(item, torch.Tensor):
+                    total += item.numel() * item.element_size()
+                elif isinstance(item, dict):
+                    stack.extend(item.values())
+                elif isinstance(item, (list, tuple)):
+                    stack.extend(item)
+    return total
+
+
+def check_disk_space(directory: str | os.PathLike, need: int, what: str) -> None:
+    """Raises ``OSError`` (ENOSPC) with the sizes and a fix when ``directory`` cannot hold ``need`` bytes.
+
+    A checkpoint's storages are written through memory maps: on a full disk the write
+    does not raise but kills the process (SIGBUS) with no message, so the trainer
+    checks before writing. The margin is 5% + 64 MiB.
+
+    Examples:
+        >>> import tempfile
+        >>> check_disk_space(tempfile.gettempdir(), 1, "a test")
+        >>> check_disk_space(tempfile.gettempdir(), 1 << 62, "a test")
+        Traceback (most recent call last):
+        ...
+        OSError: [Errno 28] a test needs about ...
+    """
+    import errno
+
+    directory = Path(directory)
+    probe = directory
+    while not probe.exists():
+        probe = probe.parent
+    free = shutil.disk_usage(probe).free
+    if free >= need * 1.05 + (64 << 20):
+        return
+    raise OSError(
+        errno.ENOSPC,
+        f"{what} needs about {need / 1e9:.2f} GB in {directory}, and {free / 1e9:.2f} GB is "
+        "free there. The replay buffer is preallocated for algo.replay.buffer_size rows "
+        "(total_steps when null) and each checkpoint saves it whole. Fix: free disk space, "
+        "set algo.replay.buffer_size (or checkpoint.keep_last=1), or give the run a "
+        "directory on a larger disk (hydra.run.dir=...); the previous checkpoint is intact.",
+    )
 
 
 def _crc32(path: Path) -> int:
