@@ -180,9 +180,17 @@ def _mlp(inp: int, out: int, hidden: int, depth: int) -> nn.Sequential:
 class PlainActor(nn.Module):
     """CleanRL's tanh-Gaussian actor (action bounds [-1, 1], so no rescaling)."""
 
-    def __init__(self, hidden: int, depth: int, log_std_min: float, log_std_max: float) -> None:
+    def __init__(
+        self,
+        hidden: int,
+        depth: int,
+        log_std_min: float,
+        log_std_max: float,
+        obs_dim: int = OBS_DIM,
+        act_dim: int = ACT_DIM,
+    ) -> None:
         super().__init__()
-        self.net = _mlp(OBS_DIM, 2 * ACT_DIM, hidden, depth)
+        self.net = _mlp(obs_dim, 2 * act_dim, hidden, depth)
         self.log_std_min, self.log_std_max = log_std_min, log_std_max
 
     def sample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
@@ -198,9 +206,11 @@ class PlainActor(nn.Module):
 
 
 class PlainQ(nn.Module):
-    def __init__(self, hidden: int, depth: int) -> None:
+    def __init__(
+        self, hidden: int, depth: int, obs_dim: int = OBS_DIM, act_dim: int = ACT_DIM
+    ) -> None:
         super().__init__()
-        self.net = _mlp(OBS_DIM + ACT_DIM, 1, hidden, depth)
+        self.net = _mlp(obs_dim + act_dim, 1, hidden, depth)
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
         return self.net(torch.cat([obs, act], -1))
@@ -209,11 +219,17 @@ class PlainQ(nn.Module):
 class PlainSAC:
     """A hand-written SAC update in the CleanRL style (actor and critics updated every step)."""
 
-    def __init__(self, args: argparse.Namespace, fused: bool = False) -> None:
+    def __init__(
+        self,
+        args: argparse.Namespace,
+        fused: bool = False,
+        obs_dim: int = OBS_DIM,
+        act_dim: int = ACT_DIM,
+    ) -> None:
         h, d, device = args.hidden, args.depth, torch.device(args.device)
-        self.actor = PlainActor(h, d, -5.0, 2.0).to(device)
-        self.qf1, self.qf2 = PlainQ(h, d).to(device), PlainQ(h, d).to(device)
-        self.qf1_t, self.qf2_t = PlainQ(h, d).to(device), PlainQ(h, d).to(device)
+        self.actor = PlainActor(h, d, -5.0, 2.0, obs_dim, act_dim).to(device)
+        q = [PlainQ(h, d, obs_dim, act_dim).to(device) for _ in range(4)]
+        self.qf1, self.qf2, self.qf1_t, self.qf2_t = q
         self.qf1_t.load_state_dict(self.qf1.state_dict())
         self.qf2_t.load_state_dict(self.qf2.state_dict())
         for p in [*self.qf1_t.parameters(), *self.qf2_t.parameters()]:
@@ -224,7 +240,7 @@ class PlainSAC:
         self.actor_opt = torch.optim.Adam(self.actor.parameters(), lr=3e-4, fused=fused)
         self.log_alpha = torch.zeros(1, device=device, requires_grad=True)  # alpha_init 1.0
         self.alpha_opt = torch.optim.Adam([self.log_alpha], lr=3e-4, fused=fused)
-        self.target_entropy = -float(ACT_DIM)
+        self.target_entropy = -float(act_dim)
         self.gamma, self.tau = 0.8, 0.005
 
     def update(
