@@ -142,3 +142,65 @@ def test_state_dict_roundtrip_continues_pending_episode(tmp_path):
     # capacity wraps around
     b.extend(batch([[1] * 8, [0] * 8], [[0] * 7 + [1], [0] * 8], start=10))
     assert b.sizes[1] == 8
+
+
+def _filled(n_stages=3):
+    """Buffers with rows in B_0..B_K of distinct origins (observation // 1000 = buffer)."""
+    buffers = StageBuffers(n_stages=n_stages)
+    for j in range(n_stages + 1):
+        sizes = 5 + 7 * j
+        buffers.extend(batch([j] * sizes, [0] * (sizes - 1) + [1], start=1000 * j))
+    return buffers
+
+
+def test_sample_draws_what_sample_success_and_failure_draw():
+    # StageBuffers.sample gathers straight from the storages in one concatenation; it
+    # must draw the very rows that sample_success(k) then sample_failure(k) draw, head
+    # after head, with the same random numbers.
+    buffers = _filled()
+    buffers.extend(batch([0, 0, 0], [0, 0, 0], start=9000))  # pending rows change nothing
+    torch.manual_seed(0)
+    out = buffers.sample(50)
+    torch.manual_seed(0)
+    for k in range(3):
+        assert torch.equal(
+            out["success", "observation"][k], buffers.sample_success(k, 50)["observation"]
+        )
+        assert torch.equal(
+            out["failure", "observation"][k], buffers.sample_failure(k, 50)["observation"]
+        )
+    assert out.batch_size == torch.Size([3, 50]) and bool(out["has_data"].all())
+    origin = (out["success", "observation"].squeeze(-1) // 1000).long()
+    assert all(bool((origin[k] > k).all()) for k in range(3))  # success of head k: B_{k+1..K}
+    origin = (out["failure", "observation"].squeeze(-1) // 1000).long()
+    assert all(bool((origin[k] <= k).all()) for k in range(3))  # failure of head k: B_{0..k}
+    # a precomputed has_data gives the same batch
+    torch.manual_seed(1)
+    a = buffers.sample(8)
+    torch.manual_seed(1)
+    b = buffers.sample(8, has_data=buffers.has_data())
+    assert torch.equal(a["success", "observation"], b["success", "observation"])
+
+
+def test_rows_wait_across_calls_without_an_end_and_route_as_one_call():
+    # Calls in which no episode ends only queue their rows; the routing when one ends
+    # is that of the same steps given in one call.
+    stages = [[0, 1, 1, 0, 2, 0], [1, 0, 0, 3, 3, 3]]
+    dones = [[0, 0, 0, 0, 0, 1], [0, 0, 0, 0, 0, 1]]
+    whole = StageBuffers(n_stages=3)
+    whole.extend(batch(stages, dones))
+    split = StageBuffers(n_stages=3)
+    for t in range(6):
+        split.extend(batch([[s[t]] for s in stages], [[d[t]] for d in dones], start=t))
+        assert split.n_pending == (2 * (t + 1) if t < 5 else 0)
+    assert split.sizes == whole.sizes
+    assert [rows(split, j) for j in range(4)] == [rows(whole, j) for j in range(4)]
+
+
+def test_queued_rows_are_copies_of_the_callers_batch():
+    buffers = StageBuffers(n_stages=1)
+    td = batch([0, 0], [0, 0])
+    buffers.extend(td)
+    td["next", "observation"].fill_(-5.0)  # a collector may reuse its output buffer
+    buffers.extend(batch([0], [1], start=2))
+    assert rows(buffers, 0) == [0, 1, 2]

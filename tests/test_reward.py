@@ -159,3 +159,17 @@ def test_reward_transform_missing_key_is_clear():
                 next=TensorDict(observation=torch.zeros(2, 3), batch_size=[2]), batch_size=[2]
             )
         )
+
+
+def test_logits_match_every_head_evaluated_alone():
+    # StageDiscriminator.logits evaluates the heads as one matmul; each column must be
+    # that head's own Linear -> Sigmoid -> Linear (leading batch dims included).
+    torch.manual_seed(0)
+    disc = StageDiscriminator(obs_dim=5, n_stages=3, hidden=4)
+    obs = torch.randn(2, 7, 5)
+    got = disc.logits(obs)
+    assert got.shape == (2, 7, 3)
+    for k in range(3):
+        head = torch.nn.Sequential(torch.nn.Linear(5, 4), torch.nn.Sigmoid(), torch.nn.Linear(4, 1))
+        head.load_state_dict(disc.head_state_dict(k))
+        torch.testing.assert_close(got[..., k], head(obs).squeeze(-1))

@@ -106,11 +106,15 @@ class StageBuffers:
         self.stage_key = stage_key
         self.done_key = done_key
         self._buffers = [self._make_buffer() for _ in range(n_stages + 1)]
+        self._sizes = [0] * (n_stages + 1)  # rows per buffer, kept in step with every write
         self._obs_dim: int | None = None
         self._n_envs: int | None = None
         self._episode_base: torch.Tensor | None = None  # [N] episodes started per env
         self._time = 0
         self._pending: dict[str, torch.Tensor] | None = None
+        self._chunks: list[
+            dict[str, torch.Tensor]
+        ] = []  # rows of extend calls in which no episode ended
 
     def _make_buffer(self) -> ReplayBuffer:
         return ReplayBuffer(
@@ -122,12 +126,21 @@ class StageBuffers:
     @property
     def sizes(self) -> list[int]:
         """Rows in ``B_0 .. B_K``."""
-        return [len(b) for b in self._buffers]
+        return list(self._sizes)
 
     @property
     def n_pending(self) -> int:
         """Rows of unfinished episodes waiting for their end."""
-        return 0 if self._pending is None else int(self._pending["stage"].shape[0])
+        pending = self._joined_pending()
+        return 0 if pending is None else int(pending["stage"].shape[0])
+
+    def _joined_pending(self) -> dict[str, torch.Tensor] | None:
+        """The pending rows as one block (the chunks of calls in which no episode ended appended)."""
+        if self._chunks:
+            parts = ([self._pending] if self._pending is not None else []) + self._chunks
+            self._pending = {k: torch.cat([p[k] for p in parts]) for k in parts[0]}
+            self._chunks = []
+        return self._pending
 
     def __len__(self) -> int:
         return sum(self.sizes)
@@ -148,6 +161,16 @@ class StageBuffers:
             )
         obs = obs.to(self.device)
         self._buffers[j].extend(TensorDict(observation=obs, batch_size=obs.shape[:1]))
+        self._sizes[j] = len(self._buffers[j])
+
+    def _rows(self, j: int) -> torch.Tensor:
+        """The observation column of ``B_j``'s storage, ``[capacity, obs_dim]`` (rows ``>= sizes[j]`` unwritten).
+
+        Gathering rows from this tensor directly skips the TensorDict that
+        ``storage[index]`` builds around every draw (torchrl has no public accessor for
+        a storage's column; ``_storage`` is the TensorDict the storage allocated once).
+        """
+        return self._buffers[j].storage._storage.get("observation")
 
     def add_demos(self, td: TensorDictBase) -> int:
         """Puts demonstrations' ``("next", observation_key)`` rows into the top buffer ``B_K``.
@@ -217,11 +240,13 @@ class StageBuffers:
         obs = vals["observation"].reshape(n_envs, horizon, -1)
         stage = vals["stage"].reshape(n_envs, horizon).long().cpu()
         done = vals["done"].reshape(n_envs, horizon).bool().cpu()
-        if stage.numel() and (int(stage.min()) < 0 or int(stage.max()) > self.n_stages):
-            raise ValueError(
-                f"StageBuffers.extend: stage values must be in 0..{self.n_stages}, got "
-                f"[{int(stage.min())}, {int(stage.max())}]."
-            )
+        if stage.numel():
+            low, high = (int(v) for v in torch.aminmax(stage))
+            if low < 0 or high > self.n_stages:
+                raise ValueError(
+                    f"StageBuffers.extend: stage values must be in 0..{self.n_stages}, got "
+                    f"[{low}, {high}]."
+                )
 
         # Episode id of every step: a per-env counter of episodes already started
         # plus the number of dones strictly before the step; unique across envs.
@@ -238,13 +263,16 @@ class StageBuffers:
             "episode": episode.reshape(-1),
             "time": time.reshape(-1),
         }
-        if self._pending is not None:
-            rows = {k: torch.cat([self._pending[k], v]) for k, v in rows.items()}
+        if not bool(done.any()):  # no episode ends here: the rows wait, joined when one does
+            # copies: the observation and stage may be views of the caller's batch
+            self._chunks.append({k: v.clone() for k, v in rows.items()})
+            return torch.zeros(0, dtype=torch.long)
+        pending = self._joined_pending()
+        if pending is not None:
+            rows = {k: torch.cat([pending[k], v]) for k, v in rows.items()}
         finished_ids = episode[done]
         finished = torch.isin(rows["episode"], finished_ids)
         self._pending = {k: v[~finished] for k, v in rows.items()}
-        if not bool(finished.any()):
-            return torch.zeros(0, dtype=torch.long)
 
         ep_obs = rows["observation"][finished]
         ep_stage = rows["stage"][finished]
@@ -271,32 +299,44 @@ class StageBuffers:
             the number of rows dropped.
         """
         n = self.n_pending
-        self._pending = None
+        self._pending, self._chunks = None, []
         return n
 
     # --------------------------------------------------------------- sampling
-    def _sample_pools(self, pools: range, n: int, what: str, k: int) -> TensorDict:
-        sizes = [len(self._buffers[j]) for j in pools]
-        if sum(sizes) == 0:
+    def _draw(
+        self, pools: range, n: int, sizes: list[int], what: str, k: int
+    ) -> list[torch.Tensor]:
+        """``n`` rows drawn uniformly with replacement from the pools, each in proportion to its size.
+
+        Returns the per-pool parts (to concatenate), drawn pool after pool: one
+        ``torch.randint`` per non-empty pool, gathered from the storage's column.
+        """
+        pool_sizes = [sizes[j] for j in pools]
+        if sum(pool_sizes) == 0:
             raise RuntimeError(
                 f"StageBuffers: no {what} data for head {k} yet (buffers "
                 f"{list(pools)} are empty). Add demos or collect more episodes; "
                 "DiscriminatorLoss skips such heads when fed by StageBuffers.sample."
             )
-        # Uniform rows with replacement, gathered from the storage directly: the same
-        # draw as ReplayBuffer.sample without its per-call sampler/collate overhead.
-        parts = [
-            self._buffers[j].storage[torch.randint(size, (c,), device=self.device)]
-            for j, c, size in zip(pools, proportional_counts(sizes, n), sizes, strict=True)
+        return [
+            self._rows(j)[torch.randint(size, (c,), device=self.device)]
+            for j, c, size in zip(
+                pools, proportional_counts(pool_sizes, n), pool_sizes, strict=True
+            )
             if c > 0
         ]
-        return torch.cat(parts) if len(parts) > 1 else parts[0]
 
     def _check_head(self, k: int) -> None:
         if not 0 <= k < self.n_stages:
             raise IndexError(
                 f"StageBuffers: head index must be in 0..{self.n_stages - 1}, got {k}."
             )
+
+    def _success_pools(self, k: int) -> range:
+        return range(k + 1, self.n_stages + 1)
+
+    def _failure_pools(self, k: int) -> range:
+        return range(0, k + 1)
 
     def sample_success(self, k: int, n: int) -> TensorDict:
         """Exactly ``n`` success states for head ``k``, from ``B_{k+1..K}`` by size.
@@ -310,12 +350,14 @@ class StageBuffers:
             torch.Size([5, 2])
         """
         self._check_head(k)
-        return self._sample_pools(range(k + 1, self.n_stages + 1), n, "success", k)
+        obs = torch.cat(self._draw(self._success_pools(k), n, self._sizes, "success", k))
+        return TensorDict(observation=obs, batch_size=[n], device=self.device)
 
     def sample_failure(self, k: int, n: int) -> TensorDict:
         """Exactly ``n`` failure states for head ``k``, from ``B_{0..k}`` by size."""
         self._check_head(k)
-        return self._sample_pools(range(0, k + 1), n, "failure", k)
+        obs = torch.cat(self._draw(self._failure_pools(k), n, self._sizes, "failure", k))
+        return TensorDict(observation=obs, batch_size=[n], device=self.device)
 
     def has_data(self) -> torch.Tensor:
         """Bool ``[K]``: head ``k`` has both success and failure states.
@@ -324,13 +366,22 @@ class StageBuffers:
             >>> StageBuffers(n_stages=2).has_data()
             tensor([False, False])
         """
-        sizes = self.sizes
-        return torch.tensor(
-            [sum(sizes[k + 1 :]) > 0 and sum(sizes[: k + 1]) > 0 for k in range(self.n_stages)]
-        )
+        return torch.tensor(self._has_data(self._sizes))
 
-    def sample(self, n: int) -> TensorDict:
+    def _has_data(self, sizes: list[int]) -> list[bool]:
+        return [sum(sizes[k + 1 :]) > 0 and sum(sizes[: k + 1]) > 0 for k in range(self.n_stages)]
+
+    def sample(self, n: int, has_data: torch.Tensor | None = None) -> TensorDict:
         """A :class:`~torchrl_drs.DiscriminatorLoss` batch: ``n`` success and failure states per head.
+
+        The draws are those of :meth:`sample_success` then :meth:`sample_failure` for
+        each head in turn (the same random numbers), gathered straight from the
+        storages and joined in one concatenation.
+
+        Args:
+            n (int): success states and failure states per head.
+            has_data (torch.Tensor, optional): :meth:`has_data`, when the caller has
+                just computed it (nothing was written since); computed here otherwise.
 
         Returns:
             TensorDict of batch size ``[K, n]`` with ``("success", "observation")``,
@@ -339,17 +390,23 @@ class StageBuffers:
         """
         if self._obs_dim is None:
             raise RuntimeError("StageBuffers.sample: all buffers are empty; nothing to sample.")
-        has = self.has_data()
-        zeros = torch.zeros(n, self._obs_dim, device=self.device)
-        succ, fail = [], []
-        for k in range(self.n_stages):
-            ok = bool(has[k])
-            succ.append(self.sample_success(k, n)["observation"] if ok else zeros)
-            fail.append(self.sample_failure(k, n)["observation"] if ok else zeros)
+        sizes = self._sizes
+        has = self.has_data() if has_data is None else has_data
+        zeros = None
+        parts: list[torch.Tensor] = []  # per head: n success rows, then n failure rows
+        for k, ok in enumerate(has.tolist()):
+            if ok:
+                parts += self._draw(self._success_pools(k), n, sizes, "success", k)
+                parts += self._draw(self._failure_pools(k), n, sizes, "failure", k)
+            else:
+                if zeros is None:
+                    zeros = torch.zeros(n, self._obs_dim, device=self.device)
+                parts += [zeros, zeros]
+        obs = torch.cat(parts).view(self.n_stages, 2, n, self._obs_dim)
         batch = [self.n_stages, n]
         return TensorDict(
-            success=TensorDict(observation=torch.stack(succ), batch_size=batch),
-            failure=TensorDict(observation=torch.stack(fail), batch_size=batch),
+            success=TensorDict(observation=obs[:, 0], batch_size=batch),
+            failure=TensorDict(observation=obs[:, 1], batch_size=batch),
             has_data=has.to(self.device).unsqueeze(-1).expand(*batch),
             batch_size=batch,
             device=self.device,
@@ -387,7 +444,7 @@ class StageBuffers:
             "n_envs": self._n_envs,
             "episode_base": self._episode_base,
             "time": self._time,
-            "pending": self._pending,
+            "pending": self._joined_pending(),
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -404,9 +461,10 @@ class StageBuffers:
             if rows.shape[0]:
                 buf.extend(TensorDict(observation=rows.to(self.device), batch_size=rows.shape[:1]))
                 buf._writer._cursor = cursor % self.capacity
+        self._sizes = [len(b) for b in self._buffers]
         self._n_envs = state["n_envs"]
         base = state["episode_base"]
         # a CPU-side counter, whatever map_location the checkpoint was restored with
         self._episode_base = None if base is None else base.to("cpu")
         self._time = int(state["time"])
-        self._pending = state["pending"]
+        self._pending, self._chunks = state["pending"], []

@@ -273,8 +273,9 @@ class RewardLearning:
         """One :func:`~torchrl_drs.objectives.discriminator_step`; ``record`` gets each active head's accuracy."""
         out = discriminator_step(self.loss, self.optimizer, self.buffers, self.batch_size)
         # NaN for an inactive head (the window leaves it out): no read-back per step
-        for k in range(self.discriminator.n_stages) if out is not None and record else ():
-            record(f"disc/accuracy_head{k}", out["accuracy_per_head"][k])
+        if out is not None and record is not None:
+            for k, accuracy in enumerate(out["accuracy_per_head"].unbind()):
+                record(f"disc/accuracy_head{k}", accuracy)
         return out
 
     def end_window(self, window: Mapping[str, float] | None = None) -> dict[str, float]:

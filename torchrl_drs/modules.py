@@ -173,12 +173,19 @@ class StageDiscriminator(nn.Module):
         """
         self._check_obs(obs)
         w1, b1, w2, b2 = self.stacked()
-        obs = obs.to(w1.dtype)
-        h = torch.sigmoid(torch.einsum("...d,khd->...kh", obs, w1) + b1)
-        return (h * w2.squeeze(1)).sum(-1) + b2.squeeze(-1)
+        lead, (k, hidden) = obs.shape[:-1], b1.shape
+        obs = obs.to(w1.dtype).reshape(-1, self.obs_dim)
+        # all heads' first layers as one [N, K * hidden] matmul (what einsum("...d,khd->...kh")
+        # computes, without its per-call equation parsing)
+        h = torch.sigmoid(torch.mm(obs, w1.reshape(k * hidden, -1).T).view(-1, k, hidden) + b1)
+        return ((h * w2.squeeze(1)).sum(-1) + b2.squeeze(-1)).view(*lead, k)
 
     def logits_per_head(
-        self, obs: torch.Tensor, grad_heads: torch.Tensor | None = None
+        self,
+        obs: torch.Tensor,
+        grad_heads: torch.Tensor | None = None,
+        *,
+        weights: tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor] | None = None,
     ) -> torch.Tensor:
         """Evaluates head ``k`` on its own batch ``obs[k]``.
 
@@ -186,6 +193,8 @@ class StageDiscriminator(nn.Module):
             obs (torch.Tensor): ``[K, N, obs_dim]``.
             grad_heads (torch.Tensor, optional): bool ``[K]`` (CPU): only these heads
                 get gradients from a backward pass (see :meth:`stacked`).
+            weights (tuple, optional): ``stacked(grad_heads)``, when several batches are
+                evaluated with the same weights (stacked once); ``grad_heads`` is then unused.
 
         Returns:
             The logits ``[K, N]``.
@@ -201,7 +210,7 @@ class StageDiscriminator(nn.Module):
                 f"StageDiscriminator.logits_per_head: expected [K={self.n_stages}, N, "
                 f"{self.obs_dim}], got {tuple(obs.shape)}."
             )
-        w1, b1, w2, b2 = self.stacked(grad_heads)
+        w1, b1, w2, b2 = self.stacked(grad_heads) if weights is None else weights
         obs = obs.to(w1.dtype)
         h = torch.sigmoid(torch.baddbmm(b1.unsqueeze(1), obs, w1.transpose(1, 2)))
         return torch.baddbmm(b2.unsqueeze(1), h, w2.transpose(1, 2)).squeeze(-1)

@@ -113,8 +113,10 @@ class DiscriminatorLoss(LossModule):
         # on the CPU: which heads get a gradient is decided in Python (per-head params)
         active = has_data.to("cpu", torch.bool) & ~disc.done.cpu()
         grad_heads = active if torch.is_grad_enabled() else None
-        logits_s = disc.logits_per_head(success, grad_heads=grad_heads)
-        logits_f = disc.logits_per_head(failure, grad_heads=grad_heads)
+        # the heads' weights stacked once for both sides
+        weights = disc.stacked(grad_heads)
+        logits_s = disc.logits_per_head(success, weights=weights)
+        logits_f = disc.logits_per_head(failure, weights=weights)
         active = active.to(logits_s.device)
         # BCE with logits over the concatenated success (1) / failure (0) batch.
         per_head = 0.5 * (F.softplus(-logits_s).mean(-1) + F.softplus(logits_f).mean(-1))
@@ -156,10 +158,11 @@ def discriminator_step(
         True
     """
     disc = loss.discriminator
+    has_data = buffers.has_data()  # once per step: the batch below reuses it
     # no head both open and with data (e.g. the trained ones done, the rest still empty)
-    if not bool((buffers.has_data() & ~disc.done.cpu()).any()):
+    if not bool((has_data & ~disc.done.cpu()).any()):
         return None
-    out = loss(buffers.sample(batch_size))
+    out = loss(buffers.sample(batch_size, has_data=has_data))
     if not torch.isfinite(out["loss_discriminator"]):
         raise FloatingPointError("non-finite loss_discriminator")
     optimizer.zero_grad(set_to_none=True)

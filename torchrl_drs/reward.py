@@ -68,11 +68,13 @@ def stage_reward(
             f"or {(*obs.shape[:-1], 1)} to match the observation {tuple(obs.shape)}."
         )
     k = k.long()
-    if k.numel() and (int(k.min()) < 0 or int(k.max()) > n):
-        raise ValueError(
-            f"stage_reward: stage values must be in 0..{n} (K={n}), got "
-            f"[{int(k.min())}, {int(k.max())}]. Is the discriminator built for this task?"
-        )
+    if k.numel():
+        low, high = (int(v) for v in torch.aminmax(k))  # one pass, one read
+        if low < 0 or high > n:
+            raise ValueError(
+                f"stage_reward: stage values must be in 0..{n} (K={n}), got "
+                f"[{low}, {high}]. Is the discriminator built for this task?"
+            )
     if formulation == "semi_sparse":
         return k.to(torch.float32).unsqueeze(-1)
     if formulation == "stage_offset":
