@@ -55,11 +55,19 @@ the ratio with a direct-gather prototype of ``StageBuffers.sample`` (one
 ``randint`` + gather per buffer instead of up to 2K ``ReplayBuffer.sample`` calls
 per head), written in this file and not used by the trainer.
 
+``--preset sac_cpu`` runs part 1 on the point pick-and-place task with ``algo=sac_cpu``
+as configured (128 envs, UTD 1/16, 2x128, batch 256; discriminator batch 256, 100
+scripted demos), 24,576 env steps measured from step 14,336 (the discriminator has
+failure data from step 12,800), one metrics row per 2,048 steps, and part 2 at those
+sizes (obs 12). Besides the steady wall rate, every preset prints the ratio per
+CPU-second and of the median per-window rate, which a burst of load moves less.
+
 Usage (defaults: about 3-4 min on 2 cores, 6 train() runs)::
 
     OMP_NUM_THREADS=1 python benchmarks/bench_drs_overhead.py
     OMP_NUM_THREADS=1 python benchmarks/bench_drs_overhead.py --paper --repeats 2   # batch 1024, disc batch 1024, ~6 min
     OMP_NUM_THREADS=1 python benchmarks/bench_drs_overhead.py --skip-train   # micro only, ~30 s
+    OMP_NUM_THREADS=1 python benchmarks/bench_drs_overhead.py --preset sac_cpu   # the CPU config, ~4 min
 
 This is a script, not a test: it asserts nothing about speed.
 """
@@ -102,16 +110,21 @@ def compose(reward: str, args: argparse.Namespace, demos: str | None):
         f"seed={args.seed}",
         f"threads={args.threads}",
         f"total_steps={args.total_steps}",
-        f"log_every={args.train_every}",
+        f"log_every={args.log_every or args.train_every}",
         "checkpoint.every=1000000000",
-        f"algo.collector.num_envs={args.num_envs}",
-        f"algo.collector.train_every={args.train_every}",
-        f"algo.utd={args.utd}",
-        f"algo.collector.learning_starts={args.learning_starts}",
-        f"algo.replay.batch_size={args.batch_size}",
-        f"algo.agent.hidden={args.hidden}",
-        f"algo.agent.depth={args.depth}",
     ]
+    if args.preset == "sac_cpu":  # the config's own sizes, on the point task
+        overrides += ["task=point_pick_place_train", "algo=sac_cpu"]
+    else:
+        overrides += [
+            f"algo.collector.num_envs={args.num_envs}",
+            f"algo.collector.train_every={args.train_every}",
+            f"algo.utd={args.utd}",
+            f"algo.collector.learning_starts={args.learning_starts}",
+            f"algo.replay.batch_size={args.batch_size}",
+            f"algo.agent.hidden={args.hidden}",
+            f"algo.agent.depth={args.depth}",
+        ]
     if reward == "drs":
         overrides.append(f"reward.disc.batch_size={args.disc_batch_size}")
         if demos:
@@ -145,8 +158,12 @@ def read_rates(
         "round_cpu_s": float("nan"),
     }
     st = [x for x in stamps if x[0] in set(int(s) for s in steps)]
+    out["window_median"] = float("nan")
     if len(st) == len(steps):
         (s0, w0, c0), (s1, w1, c1) = st[i0], st[-1]
+        out["window_median"] = statistics.median(  # each steady window's own rate
+            (b[0] - a[0]) / (b[1] - a[1]) for a, b in zip(st[i0:-1], st[i0 + 1 :], strict=True)
+        )
         out["steady"] = (s1 - s0) / (w1 - w0)  # same as the csv's, from exact clocks
         out["steady_cpu"] = (s1 - s0) / (c1 - c0)
         out["round_s"] = (w1 - w0) / max(1, len(st) - 1 - i0)
@@ -210,7 +227,12 @@ def run_train(args: argparse.Namespace, tmp: Path) -> dict[str, list[dict[str, f
         f"env probe: obs_dim={obs_dim}, {n_ind} designed indicators ({time.perf_counter() - t0:.1f} s)"
     )
     demos = None
-    if not args.no_demos:
+    if not args.no_demos and args.preset == "sac_cpu":  # 100 scripted episodes, as the recipes use
+        from torchrl_drs.envs.toy.point_pick_place import make_demos
+
+        demos = str(tmp / "demos.pt")
+        torch.save(make_demos(100, seed=args.seed).to_dict(), demos)
+    elif not args.no_demos:
         demos = str(tmp / "demos.pt")
         write_demos(Path(demos), obs_dim, n_ind, args.demo_states, args.seed)
 
@@ -236,10 +258,10 @@ def run_train(args: argparse.Namespace, tmp: Path) -> dict[str, list[dict[str, f
             finally:
                 trainer.MetricsCSV.log = orig_log
             wall = time.perf_counter() - t0
-            res = read_rates(run_dir / "metrics.csv", args.learning_starts, stamps)
+            res = read_rates(run_dir / "metrics.csv", args.measure_from, stamps)
             with (run_dir / "metrics.csv").open() as f:
                 rows = [r for r in csv.DictReader(f) if r.get("time/env_steps_per_s")]
-            i0 = next((i for i, r in enumerate(rows) if float(r["step"]) >= args.learning_starts))
+            i0 = next((i for i, r in enumerate(rows) if float(r["step"]) >= args.measure_from))
             if len(rows) > i0 + 1:
                 ms = phase_ms_per_round(rows, i0)
                 res.update({f"ms/{p}": v for p, v in ms.items()})
@@ -259,11 +281,19 @@ def run_train(args: argparse.Namespace, tmp: Path) -> dict[str, list[dict[str, f
 
 
 def report_train(args: argparse.Namespace, results: dict[str, list[dict[str, float]]]) -> float:
-    print(
-        f"\nPart 1: train() on PickCube-v1, {args.total_steps} env steps, updates from step "
-        f"{args.learning_starts} ({args.utd} per env step), {args.num_envs} envs, batch "
-        f"{args.batch_size}, disc batch {args.disc_batch_size}, {args.repeats} repeats per reward"
-    )
+    if args.preset == "sac_cpu":
+        print(
+            f"\nPart 1: train() on point_pick_place_train, algo=sac_cpu as configured (128 envs, "
+            f"UTD 1/16, 2x128, batch 256), disc batch {args.disc_batch_size}, {args.total_steps} "
+            f"env steps, measured from step {args.measure_from} (the discriminator trains from "
+            f"the first episode ends, step 12800), {args.repeats} repeats per reward"
+        )
+    else:
+        print(
+            f"\nPart 1: train() on PickCube-v1, {args.total_steps} env steps, updates from step "
+            f"{args.learning_starts} ({args.utd} per env step), {args.num_envs} envs, batch "
+            f"{args.batch_size}, disc batch {args.disc_batch_size}, {args.repeats} repeats per reward"
+        )
     cols = (
         ("steady", "steady env-steps/s"),
         ("steady_cpu", "per CPU-second"),
@@ -283,14 +313,16 @@ def report_train(args: argparse.Namespace, results: dict[str, list[dict[str, flo
     steady = ratios("steady")
     print(f"  drs/sparse, steady env-steps/s (the headline): {_fmt(steady, 3)}")
     print(f"  drs/sparse, steady env-steps per CPU-second:   {_fmt(ratios('steady_cpu'), 3)}")
+    print(f"  drs/sparse, median window rate:                {_fmt(ratios('window_median'), 3)}")
     print(f"  drs/sparse, since collector start:             {_fmt(ratios('since_start'), 3)}")
     print(f"  sparse/drs of whole train() wall time:         {_fmt(ratios('wall', True), 3)}")
     print(
         "  (median [quartiles] of the per-repeat ratios; wall time includes env creation and the final save)"
     )
     if all("ms/rest" in r for rs in results.values() for r in rs):
+        per = f"{args.log_every}-step window" if args.log_every else "round"
         print(
-            "  where a steady round's wall time goes (ms per round, median over repeats; timed "
+            f"  where a steady {per}'s wall time goes (ms per {per}, median over repeats; timed "
             "inside train() with torchrl's timeit, the csv's time/<phase>_s columns):"
         )
         print(f"    {'part':<28} {'drs':>9} {'sparse':>9} {'drs - sparse':>13}")
@@ -513,7 +545,8 @@ def direct_gather_sample(stage_buffers, n: int):
 
 
 def run_micro(args: argparse.Namespace, sparse_round_s: float | None) -> None:
-    obs_dim, n_stages = 44, 3  # PickCube-v1 state + 2 indicators; grasped, placed, success
+    # PickCube-v1 state + 2 indicators (or the point task's 10 + 2); grasped, placed, success
+    obs_dim, n_stages = (12 if args.preset == "sac_cpu" else 44), 3
     fns = build_micro(args, obs_dim, n_stages)
     names = list(fns)
     for fn in fns.values():  # warm up
@@ -602,6 +635,15 @@ def main() -> None:
     parser.add_argument("--depth", type=int, default=3)
     parser.add_argument("--paper", action="store_true", help="batch 1024, disc batch 1024, 3x256")
     parser.add_argument(
+        "--preset",
+        choices=("pickcube", "sac_cpu"),
+        default="pickcube",
+        help="sac_cpu: task=point_pick_place_train algo=sac_cpu with the config's sizes, "
+        "24576 steps measured from 14336, log every 2048, disc batch 256, scripted demos",
+    )
+    parser.add_argument("--log-every", type=int, default=None, help="default: --train-every")
+    parser.add_argument("--measure-from", type=int, default=None, help="default: --learning-starts")
+    parser.add_argument(
         "--repeats", type=int, default=3, help="train() runs per reward, interleaved"
     )
     parser.add_argument("--no-demos", action="store_true", help="no synthetic success demos")
@@ -621,6 +663,14 @@ def main() -> None:
     args = parser.parse_args()
     if args.paper:
         args.batch_size, args.disc_batch_size, args.hidden, args.depth = 1024, 1024, 256, 3
+    if args.preset == "sac_cpu":  # what the part-2 sizes and the run read
+        args.num_envs, args.train_every, args.utd, args.batch_size = 128, 128, 0.0625, 256
+        args.hidden, args.depth, args.disc_batch_size = 128, 2, 256
+        if args.total_steps == parser.get_default("total_steps"):
+            args.total_steps = 24_576
+        args.log_every = args.log_every or 2048
+        args.measure_from = args.measure_from or 14_336
+    args.measure_from = args.measure_from or args.learning_starts
     args.disc_hidden = 32  # conf/reward/drs.yaml
     torch.set_num_threads(args.threads)
 

@@ -43,9 +43,14 @@ machine hits both alike; the headline is the median (and quartiles) of the
 per-round ratio ``ours / hand`` of the wall rates (goal >= 0.90). The last line is
 exactly ``ours/hand-written = X.XX (quartiles A-B)``.
 
+``--hand-sparse`` adds a third loop per round: the hand-written one without DrS (the
+env's sparse reward stored and sampled, no stage buffers, no discriminator), and
+prints the hand-written loop's own drs/sparse ratio.
+
 Usage (default: 4 rounds, about 3 minutes on an idle core)::
 
     OMP_NUM_THREADS=1 python benchmarks/bench_loop_limit.py
+    OMP_NUM_THREADS=1 python benchmarks/bench_loop_limit.py --hand-sparse
     OMP_NUM_THREADS=1 python benchmarks/bench_loop_limit.py --rounds 6 --total-steps 32768
 
 This is a script, not a test: it asserts nothing about speed.
@@ -152,7 +157,7 @@ def run_ours(args: argparse.Namespace, demos: Path, out: Path) -> dict[str, floa
 class HandLoop:
     """The DrS learning phase written flat: ring buffer, flat stage buffers, plain SAC, plain discriminator."""
 
-    def __init__(self, args: argparse.Namespace, demos: Path) -> None:
+    def __init__(self, args: argparse.Namespace, demos: Path, drs: bool = True) -> None:
         from bench_sac_update import PlainSAC
 
         from torchrl_drs.builders import make_env, stage_buffer_capacity, updates_per_round
@@ -209,6 +214,8 @@ class HandLoop:
         self.disc_params = [self.w1, self.b1, self.w2, self.b2]
         self.disc_opt = torch.optim.Adam(self.disc_params, lr=float(cfg.reward.disc.lr), fused=True)
         self.trained = torch.zeros(self.K, dtype=torch.bool)
+        self.drs = drs  # False: the env's sparse reward, no stage buffers, no discriminator
+        self.env_rew = torch.empty(cap, 1)
         self.t = dict.fromkeys(PIECES, 0.0)
         self.disc_steps = 0
 
@@ -323,10 +330,13 @@ class HandLoop:
             idx = (self.cursor + torch.arange(n)) % self.cap
             self.obs[idx], self.act[idx], self.nobs[idx] = obs, action, nobs
             self.nstage[idx], self.term[idx] = stage, term
+            if not self.drs:
+                self.env_rew[idx] = nxt["reward"]
             self.cursor = (self.cursor + n) % self.cap
             self.size = min(self.cap, self.size + n)
             t2 = clock()
-            self._route(nobs, stage, done)
+            if self.drs:
+                self._route(nobs, stage, done)
             t3 = clock()
             obs = next_obs
             step += n
@@ -339,14 +349,15 @@ class HandLoop:
                     u0 = clock()
                     i = torch.randint(self.size, (self.batch,))
                     b_nobs, b_stage = self.nobs[i], self.nstage[i]
-                    rew = self._reward(b_nobs, b_stage)
+                    rew = self._reward(b_nobs, b_stage) if self.drs else self.env_rew[i]
                     u1 = clock()
                     self.loss_sum += self.sac.update(
                         self.obs[i], self.act[i], rew, b_nobs, self.term[i]
                     )
                     self.rew_sum += rew.mean()
                     u2 = clock()
-                    self._disc_step()
+                    if self.drs:
+                        self._disc_step()
                     u3 = clock()
                     if timing:
                         t["replay_sample"] += u1 - u0
@@ -372,8 +383,8 @@ class HandLoop:
         return res
 
 
-def run_hand(args: argparse.Namespace, demos: Path) -> dict[str, float]:
-    loop = HandLoop(args, demos)
+def run_hand(args: argparse.Namespace, demos: Path, drs: bool = True) -> dict[str, float]:
+    loop = HandLoop(args, demos, drs=drs)
     return loop.run(args.measure_from)
 
 
@@ -398,6 +409,12 @@ def main() -> None:
     parser.add_argument(
         "--ours-override", action="append", default=[], help="an extra Hydra override for ours only"
     )
+    parser.add_argument(
+        "--hand-sparse",
+        action="store_true",
+        help="also the hand-written loop without DrS (env sparse reward, no stage buffers, no "
+        "discriminator): what DrS costs even written by hand",
+    )
     args = parser.parse_args()
     if args.measure_from % args.log_every or args.measure_from >= args.total_steps:
         parser.error("--measure-from must be a multiple of --log-every below --total-steps")
@@ -413,19 +430,22 @@ def main() -> None:
     demos = tmp / "demos.pt"
     torch.save(make_demos(100).to_dict(), demos)
     results: dict[str, list[dict[str, float]]] = {"ours": [], "hand": []}
+    if args.hand_sparse:
+        results["hand-sparse"] = []
     load, t_start = OtherLoad(), time.perf_counter()
     for r in range(args.rounds):
-        order = ("ours", "hand") if r % 2 == 0 else ("hand", "ours")
+        order = list(results) if r % 2 == 0 else list(results)[::-1]
         for name in order:
             gc.collect()
             run_load = OtherLoad()
-            res = (
-                run_ours(args, demos, tmp / f"ours{r}") if name == "ours" else run_hand(args, demos)
-            )
+            if name == "ours":
+                res = run_ours(args, demos, tmp / f"ours{r}")
+            else:
+                res = run_hand(args, demos, drs=name == "hand")
             res["load"] = run_load.cores()
             results[name].append(res)
             print(
-                f"  round {r} {name:<4}: {res['steps'] / res['wall']:6.0f} env-steps/s wall, "
+                f"  round {r} {name:<11}: {res['steps'] / res['wall']:6.0f} env-steps/s wall, "
                 f"{res['steps'] / res['cpu']:6.0f} per CPU-s over steps {args.measure_from}-"
                 f"{args.measure_from + int(res['steps'])}; other jobs' load {res['load']:.2f} cores",
                 flush=True,
@@ -443,10 +463,18 @@ def main() -> None:
     for name in results:
         rs = results[name]
         print(
-            f"  {name:<5} env-steps/s: wall {_fmt([x['steps'] / x['wall'] for x in rs])}, "
+            f"  {name:<11} env-steps/s: wall {_fmt([x['steps'] / x['wall'] for x in rs])}, "
             f"per CPU-second {_fmt([x['steps'] / x['cpu'] for x in rs])}"
         )
     print(f"  ours/hand per CPU-second: {_fmt(cpu, 2)}")
+    if args.hand_sparse:  # what DrS costs a hand-written loop (its sparse-reward SAC alone)
+        hs = list(zip(results["hand"], results["hand-sparse"], strict=True))
+        print(
+            "  hand drs/sparse: wall "
+            + _fmt([(d["steps"] / d["wall"]) / (s["steps"] / s["wall"]) for d, s in hs], 2)
+            + ", per CPU-second "
+            + _fmt([(d["steps"] / d["cpu"]) / (s["steps"] / s["cpu"]) for d, s in hs], 2)
+        )
     print("\n  ms per 1000 env steps (median over rounds)")
     print(f"    {'piece':<26} {'ours':>8} {'hand':>8} {'ours - hand':>12}")
     for piece in (*PIECES, "rest", "total"):
