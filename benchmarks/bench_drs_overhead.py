@@ -52,8 +52,11 @@ discriminator step exactly as the trainer runs it (``StageBuffers.sample`` + los
 backward + Adam + the checks), and ``StageBuffers.extend`` of one round. From these
 and part 1's sparse round time it prints the drs/sparse ratio they predict, and
 the ratio with a direct-gather prototype of ``StageBuffers.sample`` (one
-``randint`` + gather per buffer instead of up to 2K ``ReplayBuffer.sample`` calls
-per head), written in this file and not used by the trainer.
+``randint`` + TensorDict gather per buffer, then split per head), written in this
+file and not used by the trainer. (``StageBuffers.sample`` itself now draws one
+``randint`` per head and pool, the draws of ``sample_success`` / ``sample_failure``,
+gathered from the storages' observation column and joined in one concatenation;
+it measured faster than the prototype.)
 
 ``--preset sac_cpu`` runs part 1 on the point pick-and-place task with ``algo=sac_cpu``
 as configured (128 envs, UTD 1/16, 2x128, batch 256; discriminator batch 256, 100
@@ -490,8 +493,9 @@ def direct_gather_sample(stage_buffers, n: int):
     A prototype of a cheaper sampler (not used by the trainer): the heads' success and
     failure pools are unions of the same K + 1 buffers, so all the rows a step needs
     from buffer ``j`` are drawn at once from its storage, then split per head.
-    ``StageBuffers.sample`` instead makes up to ``2K`` ``ReplayBuffer.sample`` calls
-    per head (12 for K = 3), each with the sampler / transform / TensorDict overhead.
+    ``StageBuffers.sample`` instead draws per head and pool (the same random numbers
+    as ``sample_success`` / ``sample_failure``) and gathers from the storages'
+    observation column, without a TensorDict per draw.
     """
     from tensordict import TensorDict
 
