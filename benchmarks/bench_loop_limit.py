@@ -426,7 +426,8 @@ def main() -> None:
     )
     from torchrl_drs.envs.toy.point_pick_place import make_demos
 
-    tmp = Path(tempfile.mkdtemp(prefix="loop-limit-"))
+    tmp_dir = tempfile.TemporaryDirectory(prefix="loop-limit-")  # removed at exit
+    tmp = Path(tmp_dir.name)
     demos = tmp / "demos.pt"
     torch.save(make_demos(100).to_dict(), demos)
     results: dict[str, list[dict[str, float]]] = {"ours": [], "hand": []}
@@ -451,6 +452,7 @@ def main() -> None:
                 flush=True,
             )
     elapsed = time.perf_counter() - t_start
+    tmp_dir.cleanup()
     pairs = list(zip(results["ours"], results["hand"], strict=True))
     wall = [o["steps"] / o["wall"] / (h["steps"] / h["wall"]) for o, h in pairs]
     cpu = [o["steps"] / o["cpu"] / (h["steps"] / h["cpu"]) for o, h in pairs]
