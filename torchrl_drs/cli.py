@@ -1,4 +1,4 @@
-"""Console commands: ``drs-learn`` and ``drs-reuse`` (Hydra apps over the installed configs), ``drs-demos``.
+"""Console commands: ``drs-learn``, ``drs-reuse``, ``drs-compare`` (Hydra apps over the installed configs), ``drs-demos``, ``drs-inspect``.
 
 The configs live in the repository's ``conf/`` and are installed with the
 package as ``torchrl_drs.conf``, so the commands find them after a plain
@@ -64,6 +64,53 @@ def _app(config_name: str) -> Callable[[], Any]:
 
 learn = _app("learn")
 reuse = _app("reuse")
+
+
+def _compare_job(cfg: DictConfig) -> dict[str, float]:
+    from torchrl_drs.comparison import run_comparison_job
+
+    return run_comparison_job(cfg)
+
+
+_compare_app = hydra.main(version_base=None, config_path=CONFIG_PATH, config_name="compare")(
+    _compare_job
+)
+
+
+def compare() -> Any:
+    """``drs-compare``: the comparison sweep over ``conf/compare.yaml`` (:mod:`torchrl_drs.comparison`)."""
+    exit_on_moved_keys(sys.argv[1:])
+    # always a sweep (conf/compare.yaml sets hydra.mode: MULTIRUN too); passing --multirun
+    # makes Hydra report a bad override as itself, not as "Ambiguous value" of a sweep
+    modes = {"-m", "--multirun", "-c", "--cfg", "-i", "--info", "-h", "--help", "--hydra-help"}
+    modes |= {"-r", "--run", "-sc", "--shell-completion"}
+    if not modes.intersection(sys.argv[1:]):
+        sys.argv.insert(1, "--multirun")
+    return _compare_app()
+
+
+def compare_report(argv: list[str] | None = None) -> None:
+    """``drs-compare-report SWEEP_DIR``: (re)writes the report of a finished ``drs-compare`` sweep.
+
+    For a sweep whose launching process did not live to its end (e.g. a SLURM sweep
+    launched from a login node that was left): the jobs' folders hold everything.
+
+    Examples:
+        >>> compare_report(["multirun/compare/point_pick_place/2026-01-01_00-00-00"])  # doctest: +SKIP
+    """
+    from torchrl_drs.comparison_report import write_report
+
+    parser = argparse.ArgumentParser(
+        prog="drs-compare-report", description=compare_report.__doc__.splitlines()[0]
+    )
+    parser.add_argument("sweep_dir", help="the sweep folder (hydra.sweep.dir of drs-compare)")
+    parser.add_argument("--publish", default=None, help="also copy the report into this folder")
+    parser.add_argument("--no-pictures", dest="pictures", action="store_false")
+    args = parser.parse_args(argv)
+    try:
+        write_report(args.sweep_dir, publish=args.publish, pictures=args.pictures)
+    except FileNotFoundError as err:
+        parser.exit(2, f"drs-compare-report: error: {err}\n")
 
 
 def demos(argv: list[str] | None = None) -> None:

@@ -329,15 +329,29 @@ def _checkpoint_now(checkpointer: RunCheckpointer, step: int, reason: str) -> No
     print(f"[drs] checkpoint at step {step} ({reason}): {path}", file=sys.stderr)
 
 
+#: Signals that make a run checkpoint, then stop: SIGTERM (a kill, SLURM preemption) and,
+#: where the platform has it, SIGUSR2 (submitit's timeout / preemption signal, SLURM's
+#: ``--signal``). The handlers they had before come back when the loop ends, so a job
+#: runner (e.g. submitit's requeue) can act on the stop after the checkpoint is written.
+STOP_SIGNALS: tuple[signal.Signals, ...] = tuple(
+    getattr(signal, name) for name in ("SIGTERM", "SIGUSR2") if hasattr(signal, name)
+)
+
+
 @contextlib.contextmanager
-def _sigterm_flag() -> Iterator[dict[str, bool]]:
-    """SIGTERM (e.g. SLURM preemption) sets ``flag["set"]``: the loop checkpoints, then stops."""
-    flag = {"set": False}
-    previous = signal.signal(signal.SIGTERM, lambda *_: flag.__setitem__("set", True))
+def _sigterm_flag() -> Iterator[dict[str, Any]]:
+    """A stop signal (:data:`STOP_SIGNALS`) sets ``flag["set"]`` and ``flag["name"]``: the loop checkpoints, then stops."""
+    flag: dict[str, Any] = {"set": False, "name": "SIGTERM"}
+
+    def handler(signum: int, _frame: Any) -> None:
+        flag.update(set=True, name=signal.Signals(signum).name)
+
+    previous = {sig: signal.signal(sig, handler) for sig in STOP_SIGNALS}
     try:
         yield flag
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        for sig, old in previous.items():
+            signal.signal(sig, old)
 
 
 def _note_gpu_sized_on_cpu(
@@ -461,7 +475,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume_path: Path | None) -> dict[str
                     bar.set_postfix_str(_progress_text(last, window.names), refresh=False)
                 checkpointer.save(state.step)
                 if sigterm["set"]:
-                    _checkpoint_now(checkpointer, state.step, "SIGTERM")
+                    _checkpoint_now(checkpointer, state.step, sigterm["name"])
                     break
     except _NonFiniteStop as err:
         _checkpoint_now(checkpointer, state.step, err.reason)
@@ -478,7 +492,8 @@ def _train(cfg: DictConfig, run_dir: Path, resume_path: Path | None) -> dict[str
         if sigterm["set"]
         else _finish(cfg, run_dir, checkpointer, state, evaluation, metrics_csv, learning)
     )
-    _print_summary(cfg, run_dir, state, window.clock, final, stopped=sigterm["set"])
+    stopped = sigterm["name"] if sigterm["set"] else None
+    _print_summary(cfg, run_dir, state, window.clock, final, stopped=stopped)
     env.close()
     if evaluation is not None:
         evaluation.env.close()
@@ -512,9 +527,9 @@ def _print_summary(
     state: RunState,
     clock: WindowClock,
     final: Mapping[str, float],
-    stopped: bool,
+    stopped: str | None,
 ) -> None:
-    summary = f"[drs] {'stopped by SIGTERM' if stopped else 'done'}: {state.step} env steps, {clock.elapsed():.0f} s wall"
+    summary = f"[drs] {f'stopped by {stopped}' if stopped else 'done'}: {state.step} env steps, {clock.elapsed():.0f} s wall"
     if stopped:
         summary += f"; continue with the same hydra.run.dir and resume=true ({run_dir})"
     if "eval/success_rate" in final:

@@ -1,0 +1,165 @@
+"""drs-compare end to end at tiny budgets: the sweep, its jobs, the report, a rerun that skips finished runs."""
+
+from __future__ import annotations
+
+import csv
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import torch
+
+from torchrl_drs import load_reward
+
+#: ``drs-compare`` as installed (``[project.scripts]``), also from a source tree without the script.
+COMPARE = [
+    sys.executable,
+    "-c",
+    "import sys; sys.argv[0] = 'drs-compare'; from torchrl_drs.cli import compare; sys.exit(compare())",
+]
+
+
+def drs_compare(*args: str, timeout: int = 900) -> str:
+    proc = subprocess.run(
+        [*COMPARE, *args], capture_output=True, text=True, timeout=timeout, env=_env()
+    )
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-5000:]
+    return proc.stdout
+
+
+def _env() -> dict[str, str]:
+    import os
+
+    root = str(Path(__file__).resolve().parents[1])
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    env["PYTHONPATH"] = os.pathsep.join(filter(None, [root, env.get("PYTHONPATH")]))
+    return env
+
+
+def sampled_rewards(run_dir: Path) -> list[float]:
+    with (run_dir / "metrics.csv").open() as f:
+        col = "train/sampled_reward"
+        return [float(r[col]) for r in csv.DictReader(f) if r.get(col)]
+
+
+NAV_TINY = [
+    "experiment=navigation",
+    *("learn.steps=2000", "reuse.steps=1000", "eval.every=500", "eval.episodes=50"),
+    *("log_every=500", "seed=0", "hydra.launcher.n_jobs=1"),
+]
+
+
+@pytest.fixture(scope="module")
+def nav_sweep(tmp_path_factory) -> tuple[Path, str]:
+    sweep = tmp_path_factory.mktemp("nav")
+    return sweep, drs_compare(*NAV_TINY, f"hydra.sweep.dir={sweep}")
+
+
+def test_navigation_sweep_learns_reuses_and_reports(nav_sweep):
+    sweep, out = nav_sweep
+    results = (sweep / "results.md").read_text()
+    assert "| drs | " in results and "| stage_offset | " in results and "| sparse | " in results
+    assert "steps to 50% (per seed)" in results and "steps to 90% (per seed)" in results
+    assert "drs vs sparse" in results and "One seed: too few" in results
+    assert "drs-compare experiment=navigation" in results  # the exact command
+    assert "| drs | " in out and "# Comparison on the navigation family" in out  # printed too
+    for png in ("curves_test.png", "reward_drs_seed0_map.png", "reward_drs_seed0_test.png"):
+        assert (sweep / png).stat().st_size > 1000, png
+    disc, meta = load_reward(sweep / "drs-seed0" / "learn" / "reward.pt")
+    assert meta["n_stages"] == 1 and meta["task_family"] == "navigation"
+    assert meta["indicator_names"] == [] and disc.trained.all()
+    # the reuse run on map B trained on the learned reward: one stage, r in [-2 - 1/3, -1]
+    sampled = sampled_rewards(sweep / "drs-seed0" / "reuse-test")
+    assert sampled and all(-2 - 1 / 3 <= x <= -1 for x in sampled)
+    assert all(-2 <= x <= -1 for x in sampled_rewards(sweep / "stage_offset-seed0" / "reuse-test"))
+    assert not (sweep / "sparse-seed0" / "learn").exists()  # baselines do not learn
+    rows = json.loads((sweep / "rows.json").read_text())
+    assert set(rows["variants"]["test"]) == {"drs", "stage_offset", "sparse"}
+
+
+def test_rerun_of_a_finished_sweep_skips_its_runs_and_reports_the_same(nav_sweep):
+    sweep, _ = nav_sweep
+    before = json.loads((sweep / "rows.json").read_text())
+    out = drs_compare(*NAV_TINY, f"hydra.sweep.dir={sweep}", "pictures=false")
+    assert out.count("finished earlier: skipped") == 4  # 1 learning + 3 reuse runs
+    assert json.loads((sweep / "rows.json").read_text()) == before
+
+
+def test_point_pick_place_sweep_with_both_variants(tmp_path):
+    """3 stages, demos, reuse on test and train; the report has the per-stage reach columns."""
+    drs_compare(
+        *("learn.steps=14000", "reuse.steps=3000", "eval.every=1000", "eval.episodes=8"),
+        *("log_every=2000", "demos.count=4", "rewards=drs,stage_offset", "seed=0"),
+        *("variants=[test,train]", "inspect_episodes=4", f"hydra.sweep.dir={tmp_path}"),
+    )
+    results = (tmp_path / "results.md").read_text()
+    assert "## Reuse on the test variant (`point_pick_place_test`)" in results
+    assert "## Reuse on the train variant (`point_pick_place_train`)" in results
+    assert "final reach grasped" in results and "final reach placed" in results
+    for png in ("curves_test.png", "curves_train.png", "reward_drs_seed0_test.png"):
+        assert (tmp_path / png).stat().st_size > 1000, png
+    assert "demo and random-policy episodes" in results
+    disc, meta = load_reward(tmp_path / "drs-seed0" / "learn" / "reward.pt")
+    assert meta["n_stages"] == 3 and meta["task_family"] == "point_pick_place"
+    # 128 envs x 100-step episodes: the first episodes end at 12.8k steps; then heads train
+    assert disc.trained.any()
+    demos = torch.load(
+        tmp_path / "drs-seed0" / "demos_point_pick_place_train.pt", weights_only=True
+    )
+    assert demos  # the job wrote its scripted demos
+    for run in ("drs-seed0/reuse-test", "drs-seed0/reuse-train", "stage_offset-seed0/reuse-test"):
+        assert (tmp_path / run / "done.json").is_file(), run
+
+
+def test_unknown_variant_is_refused_naming_the_key(tmp_path):
+    proc = subprocess.run(
+        [*COMPARE, *NAV_TINY, "rewards=sparse", "variants=[tset]", f"hydra.sweep.dir={tmp_path}"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=_env(),
+    )
+    assert proc.returncode != 0
+    assert "config key 'variants'" in proc.stderr and "tset" in proc.stderr
+
+
+def test_short_learning_run_discriminator_accuracy_rises(tmp_path):
+    """drs-learn on the point task with demos: the heads' accuracy grows as they train."""
+    import csv
+
+    import torch
+    from hydra import compose, initialize_config_module
+
+    from torchrl_drs.envs.toy.point_pick_place import make_demos
+    from torchrl_drs.trainer import train
+
+    demos = tmp_path / "demos.pt"
+    torch.save(make_demos(20).to_dict(), demos)
+    with initialize_config_module("torchrl_drs.conf", version_base=None):
+        cfg = compose(
+            "learn",
+            overrides=[
+                "task=point_pick_place_train",
+                "algo=sac_cpu",
+                f"demos={demos}",
+                "task.env.max_steps=25",  # episodes end every 25 steps: the buffers fill early
+                "reward.disc.batch_size=256",
+                "total_steps=16384",
+                "log_every=2048",
+                "eval.every=0",
+                "eval.episodes=0",
+                "checkpoint.every=16384",
+                "progress=false",
+            ],
+        )
+    train(cfg, tmp_path / "run")
+    with (tmp_path / "run" / "metrics.csv").open() as f:
+        acc = [
+            float(r["disc/accuracy_head2"])
+            for r in csv.DictReader(f)
+            if r.get("disc/accuracy_head2")
+        ]
+    assert len(acc) >= 4, acc
+    assert sum(acc[-2:]) / 2 > acc[0] + 0.1, acc  # the top head learns demos vs the agent's states

@@ -1,0 +1,505 @@
+"""The report of a comparison sweep (``drs-compare``): one table, the curves, the reward pictures.
+
+:func:`write_report` reads every job folder of a sweep (``job.json`` and the
+``metrics.csv`` of its runs, see :mod:`torchrl_drs.comparison`) and writes into the
+sweep folder
+
+- ``results.md``: per variant, greedy success against env steps (mean +- std over
+  seeds), then per reward the final success, the steps to each threshold (per seed),
+  the area under the success curve and the final per-stage reach rates; the learning
+  phase's final success; an *effect* paragraph comparing each learned reward with each
+  baseline seed by seed, which names the seeds that do not show the difference;
+- ``rows.json``: the same numbers, machine-readable (what the published-row check reads);
+- ``curves_<variant>.png``: mean +- std success curves;
+- the reward pictures of each learned reward (seed of the first job): the learned
+  reward along demo and random-policy episodes, per stage
+  (:func:`~torchrl_drs.inspection.inspect_artifact`), and for a family in
+  :data:`REWARD_PICTURES` its own picture (navigation: the reward map).
+
+:class:`CompareReport` is the Hydra callback that calls it when a sweep ends; with
+``publish=<folder>`` the report is also copied there with the exact command and the
+commit it was measured at.
+
+Examples:
+    >>> curves = {"drs": [([0, 10, 20], [0.0, 0.5, 1.0])], "sparse": [([0, 10, 20], [0.0, 0.0, 0.0])]}
+    >>> print(metric_table(curves, thresholds=(0.5,))[2])
+    | drs | 1.00 +- 0.00 | 10 | 0.50 +- 0.00 |
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import shutil
+import subprocess
+from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from hydra.experimental.callback import Callback
+from omegaconf import DictConfig
+
+from torchrl_drs.comparison import JOB_FILE, LEARN_DIR, compose_phase, reuse_dir
+
+__all__ = [
+    "REWARD_PICTURES",
+    "CompareReport",
+    "Curve",
+    "area_under_curve",
+    "effect_lines",
+    "git_commit",
+    "metric_table",
+    "plot_curves",
+    "plot_navigation_reward_map",
+    "read_eval",
+    "read_jobs",
+    "steps_to",
+    "write_report",
+]
+
+Curve = tuple[list[int], list[float]]
+
+
+# --------------------------------------------------------------------- reading
+def read_eval(run_dir: str | Path, key: str = "eval/success_rate") -> Curve:
+    """Steps and values of one evaluation column of a run's ``metrics.csv``.
+
+    The final evaluation, logged at the same step as the last periodic one, replaces it.
+    """
+    steps: list[int] = []
+    values: list[float] = []
+    with (Path(run_dir) / "metrics.csv").open() as f:
+        for row in csv.DictReader(f):
+            if row.get(key):
+                s = int(row["step"])
+                if steps and s == steps[-1]:
+                    values[-1] = float(row[key])
+                    continue
+                steps.append(s)
+                values.append(float(row[key]))
+    return steps, values
+
+
+def read_jobs(sweep_dir: str | Path) -> list[dict[str, Any]]:
+    """The ``job.json`` of every job folder of a sweep, in the sweep's job order."""
+    jobs = []
+    for path in sorted(Path(sweep_dir).glob(f"*/{JOB_FILE}")):
+        job = json.loads(path.read_text())
+        job["dir"] = path.parent
+        jobs.append(job)
+    if not jobs:
+        raise FileNotFoundError(
+            f"{sweep_dir}: no job folder with {JOB_FILE}; is it a drs-compare sweep folder?"
+        )
+    return sorted(jobs, key=lambda j: (j["job_num"], j["reward"], j["seed"]))
+
+
+# --------------------------------------------------------------------- numbers
+def _ms(values: Sequence[float]) -> str:
+    n = len(values)
+    mean = sum(values) / n
+    std = math.sqrt(sum((v - mean) ** 2 for v in values) / n)
+    return f"{mean:.2f} +- {std:.2f}"
+
+
+def steps_to(curve: Curve, threshold: float) -> int | None:
+    """The first evaluation step at which success reached ``threshold`` (``None``: never).
+
+    Examples:
+        >>> steps_to(([0, 10, 20], [0.1, 0.6, 0.9]), 0.5), steps_to(([0, 10], [0.0, 0.2]), 0.5)
+        (10, None)
+    """
+    return next((s for s, v in zip(*curve, strict=True) if v >= threshold), None)
+
+
+def area_under_curve(curve: Curve) -> float:
+    """The mean greedy success over the evaluations (1.0: solved from the first one).
+
+    Examples:
+        >>> area_under_curve(([0, 10, 20, 30], [0.0, 0.5, 1.0, 1.0]))
+        0.625
+    """
+    return sum(curve[1]) / len(curve[1])
+
+
+def metric_table(
+    curves: Mapping[str, Sequence[Curve]],
+    thresholds: Sequence[float] = (0.5, 0.8),
+    reach: Mapping[str, Mapping[str, Sequence[float]]] | None = None,
+) -> list[str]:
+    """Markdown: per reward, final success, steps to each threshold (per seed), AUC, final reach.
+
+    ``reach`` maps a reward to its final per-stage reach rates (stage -> one value per seed).
+    """
+    stages = list(next(iter(reach.values()))) if reach else []
+    head = ["reward", "final success"]
+    head += [f"steps to {t:.0%} (per seed)" for t in thresholds]
+    head += ["area under curve", *(f"final reach {s}" for s in stages)]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for name, runs in curves.items():
+        cells = [name, _ms([r[1][-1] for r in runs])]
+        for t in thresholds:
+            cells.append(", ".join(str(steps_to(r, t) or "never") for r in runs))
+        cells.append(_ms([area_under_curve(r) for r in runs]))
+        cells += [_ms(reach[name][s]) for s in stages] if reach else []
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def curve_table(curves: Mapping[str, Sequence[Curve]], steps_label: str = "env steps") -> list[str]:
+    """Markdown: mean +- std success over seeds at each evaluation step.
+
+    Examples:
+        >>> curve_table({"drs": [([0, 10], [0.0, 1.0])]})[2]
+        '| 0 | 0.00 +- 0.00 |'
+    """
+    some = next(iter(curves.values()))[0][0]
+    lines = [f"| {steps_label} | " + " | ".join(curves) + " |", "|" + "---|" * (len(curves) + 1)]
+    for i, step in enumerate(some):
+        cells = [
+            _ms([r[1][i] for r in runs if i < len(r[1])] or [math.nan]) for runs in curves.values()
+        ]
+        lines.append(f"| {step} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def effect_lines(
+    curves: Mapping[str, Sequence[Curve]],
+    seeds: Sequence[int],
+    learned: Sequence[str],
+    margin: float = 0.1,
+) -> list[str]:
+    """Each learned reward against each baseline, seed by seed (paired by seed).
+
+    A seed *shows the effect* when the learned reward's final greedy success beats the
+    baseline's by at least ``margin``; the seeds that do not are named, and with one
+    seed the line says that one seed cannot tell the effect from seed noise.
+
+    Examples:
+        >>> c = {"drs": [([0], [0.9]), ([0], [0.05])], "sparse": [([0], [0.0]), ([0], [0.0])]}
+        >>> print(effect_lines(c, [0, 1], ["drs"])[0])
+        - drs vs sparse: final success +0.48 +- 0.42 (paired by seed), area under curve +0.48 +- 0.42; shown in 1 of 2 seeds (seed 1 alone does not show it: 0.05 vs 0.00, a difference under 0.1)
+    """
+    out = []
+    for lname in learned:
+        for bname in curves:
+            if bname in learned:
+                continue
+            pairs = list(zip(curves[lname], curves[bname], strict=True))
+            d_final = [a[1][-1] - b[1][-1] for a, b in pairs]
+            d_auc = [area_under_curve(a) - area_under_curve(b) for a, b in pairs]
+            weak = [(s, a[1][-1], b[1][-1]) for s, (a, b) in zip(seeds, pairs, strict=True)]
+            weak = [w for w, d in zip(weak, d_final, strict=True) if d < margin]
+            line = (
+                f"- {lname} vs {bname}: final success {_signed(d_final)} (paired by seed), "
+                f"area under curve {_signed(d_auc)}; shown in {len(pairs) - len(weak)} of "
+                f"{len(pairs)} seeds"
+            )
+            if weak:
+                line += (
+                    " ("
+                    + "; ".join(
+                        f"seed {s} alone does not show it: {a:.2f} vs {b:.2f}, a difference under {margin:g}"
+                        for s, a, b in weak
+                    )
+                    + ")"
+                )
+            if len(pairs) == 1:
+                line += ". One seed: too few to tell the effect from seed noise (use more seeds)"
+            out.append(line)
+    return out
+
+
+def _signed(values: Sequence[float]) -> str:
+    n = len(values)
+    mean = sum(values) / n
+    std = math.sqrt(sum((v - mean) ** 2 for v in values) / n)
+    return f"{mean:+.2f} +- {std:.2f}"
+
+
+# --------------------------------------------------------------------- pictures
+def plot_curves(curves: Mapping[str, Sequence[Curve]], path: str | Path, title: str) -> Path:
+    """Mean +- std of each reward's greedy success curve over seeds (like the paper's figures)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import torch
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, runs in curves.items():
+        n = min(len(r[1]) for r in runs)
+        steps = runs[0][0][:n]
+        v = torch.tensor([r[1][:n] for r in runs])
+        m, s = v.mean(0), v.std(0, unbiased=False)
+        ax.plot(steps, m, label=name)
+        ax.fill_between(steps, (m - s).clamp(0, 1), (m + s).clamp(0, 1), alpha=0.2)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("greedy success rate")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(f"{title} (mean +- std, {len(next(iter(curves.values())))} seeds)", fontsize=9)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return Path(path)
+
+
+def plot_navigation_reward_map(
+    reward_path: str | Path, path: str | Path, goal: tuple[int, int] = (8, 13)
+) -> Path:
+    """The learned reward r(s') of moving from each cell of map B with each action, for one goal."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import torch
+
+    from torchrl_drs import load_reward, stage_reward
+    from torchrl_drs.envs.toy.navigation import ACTIONS, MAPS, next_cell, observation_of, wall_grid
+
+    disc, _ = load_reward(reward_path)
+    walls = wall_grid(MAPS["B"])
+    ys, xs = torch.meshgrid(torch.arange(17), torch.arange(17), indexing="ij")
+    cells = torch.stack([xs, ys], -1)  # [17, 17, 2] as (x, y)
+    goal_t = torch.tensor(goal)
+    fig, axes = plt.subplots(1, len(ACTIONS), figsize=(3.2 * len(ACTIONS), 3.4))
+    for a, (ax, name) in enumerate(zip(axes, ACTIONS, strict=True)):
+        nxt = next_cell(cells, torch.full(cells.shape[:-1], a), walls)
+        obs = observation_of(nxt, goal_t.expand_as(nxt), walls)
+        stage = (nxt == goal_t).all(-1).long()
+        r = stage_reward(disc, obs, stage).squeeze(-1)
+        r = torch.where(walls, float("nan"), r)
+        im = ax.imshow(r.detach().numpy(), origin="lower", cmap="viridis")
+        ax.plot(*goal, marker="*", color="red", markersize=10)
+        ax.set_title(f"action {name}")
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.colorbar(im, ax=axes, shrink=0.8, label="learned reward r(s')")
+    fig.suptitle(f"Reward learned on map A, drawn on map B (gates x={MAPS['B']}), goal at {goal}")
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return Path(path)
+
+
+#: Family -> its own reward picture ``(reward.pt, out.png) -> out.png``, beside the inspection.
+REWARD_PICTURES: dict[str, Callable[[Path, Path], Path]] = {
+    "navigation": plot_navigation_reward_map,
+}
+
+
+def _reward_pictures(job: dict[str, Any], out: Path, episodes: int) -> list[Path]:
+    """The pictures of one learned reward: the inspection on each variant, the family's own."""
+    from torchrl_drs.inspection import inspect_artifact
+    from torchrl_drs.trainer import validate_config
+
+    artifact = Path(job["dir"]) / LEARN_DIR / "reward.pt"
+    stem = f"reward_{job['reward']}_seed{job['seed']}"
+    pictures = []
+    for variant in job["variants"]:
+        cfg = compose_phase("learn", [f"task={job['tasks'][variant]}", f"reward={job['reward']}"])
+        validate_config(cfg)
+        report = inspect_artifact(
+            artifact,
+            cfg=cfg,
+            demos=job.get("demos"),
+            episodes=episodes,
+            out=out / f"{stem}_{variant}",
+            verbose=False,
+        )
+        target = out / f"{stem}_{variant}.png"
+        shutil.copyfile(report.png, target)
+        pictures.append(target)
+        pictures += [out / f"{stem}_{variant}" / "inspect.md"]
+    draw = REWARD_PICTURES.get(job["family"])
+    if draw is not None:
+        pictures.append(draw(artifact, out / f"{stem}_map.png"))
+    return pictures
+
+
+# --------------------------------------------------------------------- the report
+def git_commit(path: str | Path | None = None) -> str:
+    """The commit of the repository holding ``path`` (default: this package), ``+dirty`` if modified.
+
+    Examples:
+        >>> git_commit("/") in ("unknown",) or len(git_commit("/")) >= 7
+        True
+    """
+    import torchrl_drs
+
+    where = Path(path) if path is not None else Path(torchrl_drs.__file__).resolve().parent
+
+    def git(*args: str) -> str:
+        return subprocess.run(
+            ["git", "-C", str(where), *args], capture_output=True, text=True, check=True
+        ).stdout.strip()
+
+    try:
+        sha = git("rev-parse", "--short=12", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return sha + ("+dirty" if dirty else "")
+
+
+def write_report(
+    sweep_dir: str | Path,
+    *,
+    publish: str | Path | None = None,
+    command: str | None = None,
+    wall_s: float | None = None,
+    pictures: bool = True,
+    verbose: bool = True,
+) -> Path:
+    """Writes ``results.md``, ``rows.json``, the curves and pictures of a sweep; returns ``results.md``.
+
+    Args:
+        sweep_dir: the sweep folder (``hydra.sweep.dir`` of a ``drs-compare`` run).
+        publish: a folder (e.g. ``recipes/results/<family>``) to copy the report into.
+        command: the command that made the sweep, written at the top of the report.
+        wall_s: the sweep's wall time, written beside the command.
+        pictures: draw the reward pictures (needs the learned rewards' task envs).
+        verbose: print the report.
+    """
+    sweep_dir = Path(sweep_dir)
+    jobs = read_jobs(sweep_dir)
+    first = jobs[0]["config"]
+    family = jobs[0]["family"]
+    thresholds = [float(t) for t in first.get("thresholds", (0.5, 0.8))]
+    rewards = list(dict.fromkeys(j["reward"] for j in jobs))
+    seeds = sorted({j["seed"] for j in jobs})
+    learned = [r for r in rewards if any(j["learned"] for j in jobs if j["reward"] == r)]
+    variants = list(dict.fromkeys(v for j in jobs for v in j["variants"]))
+    by = {(j["reward"], j["seed"]): j for j in jobs}
+    missing = [f"{r}-seed{s}" for r in rewards for s in seeds if (r, s) not in by]
+    if missing:
+        raise FileNotFoundError(f"{sweep_dir}: jobs without results: {missing}")
+    from torchrl_drs.envs.family import get_family
+
+    stage_names = get_family(family).stage_names
+    lines = [f"# Comparison on the {family} family", ""]
+    if command:
+        lines += [
+            "Command" + (f" ({wall_s / 60:.1f} min)" if wall_s else "") + ":",
+            "",
+            f"    {command}",
+            "",
+        ]
+    lines += [
+        f"Measured at commit {git_commit()}; {len(seeds)} seeds ({', '.join(map(str, seeds))}); "
+        f"agent `algo={first['agent']}` for every reward; learning {first['learn']['steps']} env "
+        f"steps on `{first['tasks']['train']}` with {first['demos'].get('count') or 0} "
+        f"scripted demos; reuse {first['reuse']['steps']} env steps per variant with a fresh "
+        f"agent; greedy evaluation on {first['eval']['episodes']} episodes every "
+        f"{first['eval']['every']} env steps.",
+        "",
+    ]
+    rows: dict[str, Any] = {"family": family, "seeds": seeds, "learn": {}, "variants": {}}
+    for name in learned:
+        finals = [read_eval(by[name, s]["dir"] / LEARN_DIR)[1][-1] for s in seeds]
+        rows["learn"][name] = finals
+        lines.append(
+            f"Learning phase ({name}, train variant), final greedy success per seed: "
+            + ", ".join(f"{v:.2f}" for v in finals)
+        )
+    lines.append("")
+    written = []
+    for variant in variants:
+        names = [r for r in rewards if variant in by[r, seeds[0]]["variants"]]
+        dirs = {r: [by[r, s]["dir"] / reuse_dir(variant) for s in seeds] for r in names}
+        curves = {r: [read_eval(d) for d in ds] for r, ds in dirs.items()}
+        keys = [f"eval/reach_{s}" for s in stage_names[:-1]] + ["eval/success_rate"]
+        reach = {
+            r: {
+                k.split("/")[-1].removeprefix("reach_"): [read_eval(d, k)[1][-1] for d in ds]
+                for k in keys[:-1]
+            }
+            for r, ds in dirs.items()
+        }
+        task = by[names[0], seeds[0]]["tasks"][variant]
+        lines += [f"## Reuse on the {variant} variant (`{task}`)", ""]
+        lines += metric_table(curves, thresholds, reach if keys[:-1] else None)
+        lines += ["", "Effect:", ""]
+        lines += effect_lines(
+            curves,
+            seeds,
+            [r for r in learned if r in names],
+            margin=float(first.get("effect_margin", 0.1)),
+        )
+        lines += ["", "Greedy success against env steps:", ""]
+        lines += curve_table(curves)
+        png = plot_curves(curves, sweep_dir / f"curves_{variant}.png", f"{family}, reuse on {task}")
+        written.append(png)
+        lines += ["", f"![reuse on the {variant} variant]({png.name})", ""]
+        rows["variants"][variant] = {
+            r: {
+                "final": [c[1][-1] for c in curves[r]],
+                "auc": [area_under_curve(c) for c in curves[r]],
+                "steps": curves[r][0][0],
+                "curves": [c[1] for c in curves[r]],
+                "reach": reach[r],
+            }
+            for r in names
+        }
+    if pictures:
+        for name in learned:
+            job = by[name, seeds[0]]
+            pics = _reward_pictures(job, sweep_dir, int(first.get("inspect_episodes", 16)))
+            written += pics
+            along = "demo and random-policy" if job.get("demos") else "random-policy"
+            lines += [
+                f"Learned reward `{name}` (seed {job['seed']}) along {along} episodes, per stage:",
+                "",
+            ]
+            lines += [f"![{p.stem}]({p.name})" for p in pics if p.suffix == ".png"]
+            lines.append("")
+    results = sweep_dir / "results.md"
+    results.write_text("\n".join(lines) + "\n")
+    (sweep_dir / "rows.json").write_text(json.dumps(rows, indent=1))
+    if verbose:
+        print("\n".join(line for line in lines if not line.startswith("![")))
+        print(
+            f"[drs-compare] wrote {results}, rows.json and {len(written)} pictures in {sweep_dir}"
+        )
+    if publish is not None:
+        dest = Path(publish)
+        dest.mkdir(parents=True, exist_ok=True)
+        for path in [results, sweep_dir / "rows.json", *written]:
+            if path.suffix in (".md", ".json", ".png") and path.parent == sweep_dir:
+                shutil.copyfile(path, dest / path.name)
+        print(f"[drs-compare] published to {dest}")
+    return results
+
+
+class CompareReport(Callback):
+    """The Hydra callback of ``drs-compare``: writes the report when the sweep ends.
+
+    Examples:
+        >>> CompareReport().on_multirun_start  # doctest: +ELLIPSIS
+        <bound method Callback.on_multirun_start of ...>
+    """
+
+    def __init__(self) -> None:
+        import time
+
+        self._t0 = time.perf_counter()
+
+    def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        import time
+
+        # the launcher and its settings belong to the command; the sweep folder does not
+        own = [
+            o
+            for o in config.hydra.overrides.hydra
+            if not o.startswith(("hydra.mode=", "hydra.sweep.dir="))
+        ]
+        overrides = [*own, *config.hydra.overrides.task]
+        command = "drs-compare " + " ".join(overrides) if overrides else "drs-compare"
+        write_report(
+            config.hydra.sweep.dir,
+            publish=config.get("publish"),
+            command=command,
+            wall_s=time.perf_counter() - self._t0,
+            pictures=bool(config.get("pictures", True)),
+        )
