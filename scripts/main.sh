@@ -1,12 +1,16 @@
 #!/usr/bin/env bash
 # The README's main command: set up (idempotently), then run the main job: the
-# navigation experiment (paper appendix G.1) on the CPU: one-stage DrS reward
-# learning on map A, reuse on map B against the sparse reward and the stage-offset
-# control, 3 seeds each; prints the table and writes curves.png / reward_map.png.
-# 12-30 min on 2 cores at the default budget. Extra arguments go to the job
-# (drs-compare overrides; e.g. `seed=0 learn.steps=100000 reuse.steps=100000` for a short look).
+# comparison runner (drs-compare) on the point pick-and-place family on the CPU:
+# 3-stage DrS reward learning on the train variant (100 scripted demos), then fresh
+# SAC agents on the unseen test variant with the learned reward, the stage-offset
+# control (the DrS formula without its discriminator) and the sparse reward, 3 seeds
+# each; prints the table and writes curves_test.png, results.md and the reward
+# pictures into outputs/compare/point_pick_place/<time>/. About 20 min on 2 cores.
+# Extra arguments are drs-compare (Hydra) overrides, e.g. a short look:
+#   bash scripts/main.sh seed=0 learn.steps=100000 reuse.steps=50000
+# or another family: bash scripts/main.sh experiment=navigation (see README).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh
 export OMP_NUM_THREADS=${OMP_NUM_THREADS:-1}
-exec .venv/bin/drs-compare experiment=navigation "$@"
+exec .venv/bin/drs-compare experiment=main "$@"

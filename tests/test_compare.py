@@ -62,7 +62,7 @@ def test_navigation_sweep_learns_reuses_and_reports(nav_sweep):
     results = (sweep / "results.md").read_text()
     assert "| drs | " in results and "| stage_offset | " in results and "| sparse | " in results
     assert "steps to 50% (per seed)" in results and "steps to 90% (per seed)" in results
-    assert "drs vs sparse" in results and "One seed: too few" in results
+    assert "drs vs sparse, final success" in results and "One seed: too few" in results
     assert "drs-compare experiment=navigation" in results  # the exact command
     assert "| drs | " in out and "# Comparison on the navigation family" in out  # printed too
     for png in ("curves_test.png", "reward_drs_seed0_map.png", "reward_drs_seed0_test.png"):
@@ -98,6 +98,7 @@ def test_point_pick_place_sweep_with_both_variants(tmp_path):
     assert "## Reuse on the test variant (`point_pick_place_test`)" in results
     assert "## Reuse on the train variant (`point_pick_place_train`)" in results
     assert "final reach grasped" in results and "final reach placed" in results
+    assert "drs vs stage_offset, final stage progress" in results
     for png in ("curves_test.png", "curves_train.png", "reward_drs_seed0_test.png"):
         assert (tmp_path / png).stat().st_size > 1000, png
     assert "demo and random-policy episodes" in results

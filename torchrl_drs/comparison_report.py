@@ -165,46 +165,41 @@ def curve_table(curves: Mapping[str, Sequence[Curve]], steps_label: str = "env s
 
 
 def effect_lines(
-    curves: Mapping[str, Sequence[Curve]],
+    scores: Mapping[str, Sequence[float]],
     seeds: Sequence[int],
     learned: Sequence[str],
+    measure: str = "final success",
     margin: float = 0.1,
 ) -> list[str]:
-    """Each learned reward against each baseline, seed by seed (paired by seed).
+    """Each learned reward against each baseline on one per-seed ``measure``, paired by seed.
 
-    A seed *shows the effect* when the learned reward's final greedy success beats the
-    baseline's by at least ``margin``; the seeds that do not are named, and with one
-    seed the line says that one seed cannot tell the effect from seed noise.
+    ``scores`` maps a reward to its value of the measure per seed (in ``seeds`` order).
+    A seed *shows the effect* when the learned reward beats the baseline by at least
+    ``margin`` there; the seeds that do not are named, and with one seed the line says
+    that one seed cannot tell the effect from seed noise.
 
     Examples:
-        >>> c = {"drs": [([0], [0.9]), ([0], [0.05])], "sparse": [([0], [0.0]), ([0], [0.0])]}
-        >>> print(effect_lines(c, [0, 1], ["drs"])[0])
-        - drs vs sparse: final success +0.48 +- 0.42 (paired by seed), area under curve +0.48 +- 0.42; shown in 1 of 2 seeds (seed 1 alone does not show it: 0.05 vs 0.00, a difference under 0.1)
+        >>> scores = {"drs": [0.9, 0.05], "sparse": [0.0, 0.0]}
+        >>> print(effect_lines(scores, [0, 1], ["drs"])[0])
+        - drs vs sparse, final success: +0.48 +- 0.42 (paired by seed); shown in 1 of 2 seeds (seed 1 alone does not show it: 0.05 vs 0.00, a difference under 0.1)
     """
     out = []
     for lname in learned:
-        for bname in curves:
+        for bname in scores:
             if bname in learned:
                 continue
-            pairs = list(zip(curves[lname], curves[bname], strict=True))
-            d_final = [a[1][-1] - b[1][-1] for a, b in pairs]
-            d_auc = [area_under_curve(a) - area_under_curve(b) for a, b in pairs]
-            weak = [(s, a[1][-1], b[1][-1]) for s, (a, b) in zip(seeds, pairs, strict=True)]
-            weak = [w for w, d in zip(weak, d_final, strict=True) if d < margin]
+            pairs = list(zip(scores[lname], scores[bname], strict=True))
+            weak = [(s, a, b) for s, (a, b) in zip(seeds, pairs, strict=True) if a - b < margin]
             line = (
-                f"- {lname} vs {bname}: final success {_signed(d_final)} (paired by seed), "
-                f"area under curve {_signed(d_auc)}; shown in {len(pairs) - len(weak)} of "
-                f"{len(pairs)} seeds"
+                f"- {lname} vs {bname}, {measure}: {_signed([a - b for a, b in pairs])} "
+                f"(paired by seed); shown in {len(pairs) - len(weak)} of {len(pairs)} seeds"
             )
             if weak:
-                line += (
-                    " ("
-                    + "; ".join(
-                        f"seed {s} alone does not show it: {a:.2f} vs {b:.2f}, a difference under {margin:g}"
-                        for s, a, b in weak
-                    )
-                    + ")"
-                )
+                notes = [
+                    f"seed {s} alone does not show it: {a:.2f} vs {b:.2f}, a difference under {margin:g}"
+                    for s, a, b in weak
+                ]
+                line += " (" + "; ".join(notes) + ")"
             if len(pairs) == 1:
                 line += ". One seed: too few to tell the effect from seed noise (use more seeds)"
             out.append(line)
@@ -421,12 +416,21 @@ def write_report(
         lines += [f"## Reuse on the {variant} variant (`{task}`)", ""]
         lines += metric_table(curves, thresholds, reach if keys[:-1] else None)
         lines += ["", "Effect:", ""]
-        lines += effect_lines(
-            curves,
-            seeds,
-            [r for r in learned if r in names],
-            margin=float(first.get("effect_margin", 0.1)),
-        )
+        mine = [r for r in learned if r in names]
+        margin = float(first.get("effect_margin", 0.1))
+        finals = {r: [c[1][-1] for c in curves[r]] for r in names}
+        lines += effect_lines(finals, seeds, mine, "final success", margin)
+        if keys[:-1]:  # the mean of the final reach rates of all K stages (success included)
+            progress = {
+                r: [
+                    (sum(reach[r][k][i] for k in reach[r]) + finals[r][i]) / (len(reach[r]) + 1)
+                    for i in range(len(seeds))
+                ]
+                for r in names
+            }
+            lines += effect_lines(
+                progress, seeds, mine, "final stage progress (mean reach of the K stages)", margin
+            )
         lines += ["", "Greedy success against env steps:", ""]
         lines += curve_table(curves)
         png = plot_curves(curves, sweep_dir / f"curves_{variant}.png", f"{family}, reuse on {task}")
