@@ -9,6 +9,7 @@ defaults:
   - _self_
   - experiment: point_pick_place   # conf/experiment/: a family's settings (they win over these)
   - override hydra/launcher: joblib
+  - override hydra/help: compare
 
 family: ???            # a task family (torchrl_drs/envs/family.py), set by the experiment
 tasks:                 # the task configs (conf/task/) of each variant

@@ -63,7 +63,8 @@ def test_navigation_sweep_learns_reuses_and_reports(nav_sweep):
     assert "| drs | " in results and "| stage_offset | " in results and "| sparse | " in results
     assert "steps to 50% (per seed)" in results and "steps to 90% (per seed)" in results
     assert "drs vs sparse, final success" in results and "One seed: too few" in results
-    assert "drs-compare experiment=navigation" in results  # the exact command
+    command = next(line.strip() for line in results.splitlines() if "drs-compare " in line)
+    assert set(command.split()[1:]) == set(NAV_TINY)  # the exact command (hydra.* first)
     assert "| drs | " in out and "# Comparison on the navigation family" in out  # printed too
     for png in ("curves_test.png", "reward_drs_seed0_map.png", "reward_drs_seed0_test.png"):
         assert (sweep / png).stat().st_size > 1000, png

@@ -68,7 +68,7 @@ def test_submitit_timeout_checkpoints_requeues_and_resumes(tmp_path):
     (out,) = _logs(tmp_path, "out").values()
     stopped = [int(s) for s in re.findall(r"checkpoint at step (\d+) \(SIGUSR2\)", err)]
     assert stopped, f"the job finished before submitit's signal; raise reuse.steps\n{err[-2000:]}"
-    assert "Requeued job" in err or "requeue" in err.lower(), err[-2000:]
+    assert err.count("Caught signal SIGUSR2") == len(stopped)  # submitit's handler, after ours
     resumed = [int(s) for s in re.findall(r"resumed from \S+ at env step (\d+)", out)]
     assert resumed == stopped, (stopped, resumed)  # each requeue resumed the signal's checkpoint
     run = tmp_path / "stage_offset-seed0" / "reuse-test"

@@ -48,6 +48,7 @@ __all__ = [
     "Curve",
     "area_under_curve",
     "effect_lines",
+    "fingerprint",
     "git_commit",
     "metric_table",
     "plot_curves",
@@ -79,6 +80,22 @@ def read_eval(run_dir: str | Path, key: str = "eval/success_rate") -> Curve:
                 steps.append(s)
                 values.append(float(row[key]))
     return steps, values
+
+
+def fingerprint(run_dir: str | Path) -> dict[str, float]:
+    """Per training column of a run's ``metrics.csv`` (``train/*``, ``disc/*``), the sum over its rows.
+
+    Losses, sampled rewards and discriminator statistics change with any change of a
+    run's numerics, long before its success rates do: what the published-row check
+    compares besides the table.
+    """
+    sums: dict[str, float] = {}
+    with (Path(run_dir) / "metrics.csv").open() as f:
+        for row in csv.DictReader(f):
+            for key, value in row.items():
+                if key.startswith(("train/", "disc/")) and value:
+                    sums[key] = sums.get(key, 0.0) + float(value)
+    return sums
 
 
 def read_jobs(sweep_dir: str | Path) -> list[dict[str, Any]]:
@@ -393,7 +410,10 @@ def write_report(
     rows: dict[str, Any] = {"family": family, "seeds": seeds, "learn": {}, "variants": {}}
     for name in learned:
         finals = [read_eval(by[name, s]["dir"] / LEARN_DIR)[1][-1] for s in seeds]
-        rows["learn"][name] = finals
+        rows["learn"][name] = {
+            "final": finals,
+            "fingerprint": [fingerprint(by[name, s]["dir"] / LEARN_DIR) for s in seeds],
+        }
         lines.append(
             f"Learning phase ({name}, train variant), final greedy success per seed: "
             + ", ".join(f"{v:.2f}" for v in finals)
@@ -443,6 +463,7 @@ def write_report(
                 "steps": curves[r][0][0],
                 "curves": [c[1] for c in curves[r]],
                 "reach": reach[r],
+                "fingerprint": [fingerprint(d) for d in dirs[r]],
             }
             for r in names
         }
