@@ -46,8 +46,8 @@ hydra:
   mode: MULTIRUN
   sweeper:
     params:            # the sweep: override on the command line, e.g. rewards=drs,sparse seed=0
+      seed: 0,1,2      # seed-major: a stopped sweep has whole seeds done first
       rewards: drs,stage_offset,sparse
-      seed: 0,1,2
   sweep:
     dir: outputs/compare/${family}/${now:%Y-%m-%d_%H-%M-%S}
     subdir: ${rewards}-seed${seed}
