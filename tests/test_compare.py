@@ -89,10 +89,10 @@ def test_rerun_of_a_finished_sweep_skips_its_runs_and_reports_the_same(nav_sweep
 
 
 def test_point_pick_place_sweep_with_both_variants(tmp_path):
-    """3 stages, demos, reuse on test and train; the report has the per-stage reach columns."""
+    """3 stages and one stage, demos, reuse on test and train; the report's per-stage reach columns."""
     drs_compare(
         *("learn.steps=14000", "reuse.steps=3000", "eval.every=1000", "eval.episodes=8"),
-        *("log_every=2000", "demos.count=4", "rewards=drs,stage_offset", "seed=0"),
+        *("log_every=2000", "demos.count=4", "rewards=drs,one_stage,stage_offset", "seed=0"),
         *("variants=[test,train]", "inspect_episodes=4", f"hydra.sweep.dir={tmp_path}"),
     )
     results = (tmp_path / "results.md").read_text()
@@ -111,6 +111,17 @@ def test_point_pick_place_sweep_with_both_variants(tmp_path):
         tmp_path / "drs-seed0" / "demos_point_pick_place_train.pt", weights_only=True
     )
     assert demos  # the job wrote its scripted demos
+    # one-stage DrS learned from the same demos without the indicator features
+    one = torch.load(
+        tmp_path / "one_stage-seed0" / "demos_point_pick_place_train_one_stage.pt",
+        weights_only=True,
+    )
+    assert one["observation"].shape[-1] == demos["observation"].shape[-1] - 2
+    assert one["next"]["stage"].max() == 1 and one["next"]["stage"].sum() == 4  # 4 successes
+    _, meta = load_reward(tmp_path / "one_stage-seed0" / "learn" / "reward.pt")
+    assert meta["n_stages"] == 1
+    assert "| one_stage | " in results and "| n/a | n/a |" in results  # no stage reach
+    assert "drs vs one_stage" not in results  # both learned: each is compared with baselines
     for run in ("drs-seed0/reuse-test", "drs-seed0/reuse-train", "stage_offset-seed0/reuse-test"):
         assert (tmp_path / run / "done.json").is_file(), run
 

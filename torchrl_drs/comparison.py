@@ -207,18 +207,42 @@ def run_phase(
     return final
 
 
-def _demos(cfg: DictConfig, job_dir: Path) -> str | None:
-    """The learning phase's demos: ``demos.path``, or ``demos.count`` scripted ones written into the job."""
+def _demos(cfg: DictConfig, job_dir: Path, one_stage: bool = False) -> str | None:
+    """The learning phase's demos: ``demos.path``, or ``demos.count`` scripted ones written into the job.
+
+    A one-stage reward (``reward.one_stage``) trains on observations without the stage
+    indicators; ManiSkill demos (``.h5``) are read in that layout by the trainer, a
+    ``.pt`` file of the family's own writer gets a one-stage copy: the same rows
+    without the indicator features, which the trainer appends last
+    (:class:`~torchrl_drs.stages.StageIndicatorTransform`), and with stage 1 only
+    where the episode succeeded.
+    """
     from torchrl_drs.envs.family import get_family
 
-    if cfg.demos.get("path"):
-        return str(cfg.demos.path)
-    if not cfg.demos.get("count"):
-        return None
     family = get_family(cfg.family)
-    out = job_dir / f"demos_{cfg.family}_train{'.pt' if family.demo_writer else '.h5'}"
+    if cfg.demos.get("path"):
+        path = Path(str(cfg.demos.path))
+    elif cfg.demos.get("count"):
+        path = job_dir / f"demos_{cfg.family}_train{'.pt' if family.demo_writer else '.h5'}"
+        if not path.is_file():
+            family.make_demos(int(cfg.demos.count), path, split="train", seed=0, verbose=False)
+    else:
+        return None
+    n_indicators = len(family.indicators)
+    if not one_stage or path.suffix != ".pt" or n_indicators == 0:
+        return str(path)
+    import torch
+    from tensordict import TensorDict
+
+    out = job_dir / f"{path.stem}_one_stage.pt"
     if not out.is_file():
-        family.make_demos(int(cfg.demos.count), out, split="train", seed=0, verbose=False)
+        demos = TensorDict(torch.load(path, weights_only=True))
+        for key in ("observation", ("next", "observation")):
+            demos.set(key, demos.get(key)[..., :-n_indicators].clone())
+        for key in ("stage", ("next", "stage")):  # one stage: 1 once successful
+            if key in demos.keys(include_nested=True):
+                demos.set(key, (demos.get(key) > n_indicators).long())
+        torch.save(demos.to_dict(), out)
     return str(out)
 
 
@@ -276,9 +300,8 @@ def run_comparison_job(cfg: DictConfig, job_dir: str | Path | None = None) -> di
         **common,
     )
     # only a learned reward runs the learning phase (its overrides may name reward.disc)
-    learned = learns_reward(
-        compose_phase("learn", [f"task={_task(cfg, 'train')}", f"reward={cfg.rewards}"])
-    )
+    base = compose_phase("learn", [f"task={_task(cfg, 'train')}", f"reward={cfg.rewards}"])
+    learned = learns_reward(base)
     record: dict[str, Any] = {
         "family": str(cfg.family),
         "reward": str(cfg.rewards),
@@ -293,7 +316,7 @@ def run_comparison_job(cfg: DictConfig, job_dir: str | Path | None = None) -> di
     out: dict[str, float] = {}
     reward_override: list[str] = []
     if learned:
-        record["demos"] = _demos(cfg, job_dir)
+        record["demos"] = _demos(cfg, job_dir, one_stage=bool(base.reward.get("one_stage")))
         demos = [f"demos={record['demos']}"] if record["demos"] else []
         final = run_phase(
             "learn", [*learn_overrides, *demos], job_dir / LEARN_DIR, resume=cfg.resume

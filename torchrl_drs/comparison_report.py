@@ -114,10 +114,17 @@ def read_jobs(sweep_dir: str | Path) -> list[dict[str, Any]]:
 
 # --------------------------------------------------------------------- numbers
 def _ms(values: Sequence[float]) -> str:
+    if any(math.isnan(v) for v in values):
+        return "n/a"  # e.g. the stage reach of a one-stage run (its env has no indicators)
     n = len(values)
     mean = sum(values) / n
     std = math.sqrt(sum((v - mean) ** 2 for v in values) / n)
     return f"{mean:.2f} +- {std:.2f}"
+
+
+def _last(curve: Curve) -> float:
+    """The last value of a curve; NaN for a column the run did not log."""
+    return curve[1][-1] if curve[1] else math.nan
 
 
 def steps_to(curve: Curve, threshold: float) -> int | None:
@@ -206,6 +213,8 @@ def effect_lines(
             if bname in learned:
                 continue
             pairs = list(zip(scores[lname], scores[bname], strict=True))
+            if any(math.isnan(a) or math.isnan(b) for a, b in pairs):
+                continue  # not measured for one of them (e.g. stage reach of a one-stage run)
             weak = [(s, a, b) for s, (a, b) in zip(seeds, pairs, strict=True) if a - b < margin]
             line = (
                 f"- {lname} vs {bname}, {measure}: {_signed([a - b for a, b in pairs])} "
@@ -427,7 +436,7 @@ def write_report(
         keys = [f"eval/reach_{s}" for s in stage_names[:-1]] + ["eval/success_rate"]
         reach = {
             r: {
-                k.split("/")[-1].removeprefix("reach_"): [read_eval(d, k)[1][-1] for d in ds]
+                k.split("/")[-1].removeprefix("reach_"): [_last(read_eval(d, k)) for d in ds]
                 for k in keys[:-1]
             }
             for r, ds in dirs.items()
