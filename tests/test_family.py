@@ -18,6 +18,7 @@ from torchrl_drs.trainer import ConfigError, validate_config
 REPO = Path(__file__).resolve().parents[1]
 TASK_CONFIGS = sorted(p.stem for p in (REPO / "conf" / "task").glob("*.yaml"))
 FAMILIES = [
+    "halfcheetah",
     "navigation",
     "open_cabinet_door",
     "pick_cube",
@@ -56,7 +57,7 @@ def test_task_configs_read_their_family(task: str) -> None:
 
 
 @pytest.mark.parametrize(
-    "task", [t for t in TASK_CONFIGS if not t.startswith(("navigation", "point"))]
+    "task", [t for t in TASK_CONFIGS if not t.startswith(("navigation", "point", "halfcheetah"))]
 )
 def test_shipped_maniskill_configs_build_and_step_with_cuda_present(task: str, monkeypatch) -> None:
     # device=cpu on a CUDA machine: the simulator follows `device` (physx_cpu), so the
@@ -78,7 +79,7 @@ def test_shipped_maniskill_configs_build_and_step_with_cuda_present(task: str, m
         env.close()
 
 
-@pytest.mark.parametrize("family", ["navigation", "point_pick_place"])
+@pytest.mark.parametrize("family", ["halfcheetah", "navigation", "point_pick_place"])
 def test_toy_env_reports_every_key_the_family_reads(family: str) -> None:
     cfg = _task(f"{family}_test")
     env = instantiate(cfg.task.env, num_envs=2, seed=0, reward_mode="sparse")

@@ -49,7 +49,11 @@ __all__ = [
 ]
 
 #: Packages whose modules declare task families, one module per family, named as it.
-FAMILY_PACKAGES: tuple[str, ...] = ("torchrl_drs.envs.toy", "torchrl_drs.envs.maniskill.tasks")
+FAMILY_PACKAGES: tuple[str, ...] = (
+    "torchrl_drs.envs.toy",
+    "torchrl_drs.envs.maniskill.tasks",
+    "torchrl_drs.envs.locomotion",
+)
 
 _REGISTRY: dict[str, TaskFamily] = {}
 
