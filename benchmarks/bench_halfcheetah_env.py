@@ -32,6 +32,7 @@ import argparse
 import contextlib
 import os
 import statistics
+import tempfile
 import time
 from collections.abc import Callable
 
@@ -169,9 +170,15 @@ def main() -> None:
         f"os.cpu_count()={os.cpu_count()}, torch threads={torch.get_num_threads()}"
     )
     runs = {}
-    with open(os.devnull, "w") as sink, contextlib.redirect_stdout(sink):
-        for name in names:  # MuJoCo's compile warnings (settotalmass) go to stdout
-            runs[name] = VARIANTS[name](n, steps)
+    cwd = os.getcwd()
+    with tempfile.TemporaryDirectory() as tmp, open(os.devnull, "w") as sink:
+        os.chdir(tmp)  # Gymnasium's model compile writes MUJOCO_LOG.TXT into the cwd
+        try:
+            with contextlib.redirect_stderr(sink):
+                for name in names:
+                    runs[name] = VARIANTS[name](n, steps)
+        finally:
+            os.chdir(cwd)
     for run in runs.values():  # warm-up
         run()
     rates: dict[str, list[float]] = {name: [] for name in names}

@@ -21,6 +21,7 @@ from torchrl_drs.envs.locomotion.halfcheetah import (
     OBS_DIM,
     SUCCESS_RETURN,
     HalfCheetahEnv,
+    _base_model,
 )
 from torchrl_drs.stages import StageIndicatorTransform
 from torchrl_drs.trainer import make_env, train
@@ -28,9 +29,24 @@ from torchrl_drs.trainer import make_env, train
 MAX_STEPS = 7  # a short time limit: the checks cross several resets
 
 
-def _gym_env(max_steps: int) -> gym.Env:
-    with contextlib.redirect_stdout(io.StringIO()):  # MuJoCo's compile warning
-        return gym.make("HalfCheetah-v5", max_episode_steps=max_steps)
+@pytest.fixture
+def gym_env(tmp_path, monkeypatch):
+    """``gym.make("HalfCheetah-v5", max_episode_steps=...)``, the reference.
+
+    Compiling its model makes MuJoCo write a deprecation warning to
+    ``MUJOCO_LOG.TXT`` in the working directory: a temporary one here.
+    """
+    monkeypatch.chdir(tmp_path)
+    made = []
+
+    def make(max_steps: int = 1000) -> gym.Env:
+        with contextlib.redirect_stderr(io.StringIO()):
+            made.append(gym.make("HalfCheetah-v5", max_episode_steps=max_steps))
+        return made[-1]
+
+    yield make
+    for env in made:
+        env.close()
 
 
 def _walk(env: HalfCheetahEnv, steps: int, seed: int = 0):
@@ -65,12 +81,12 @@ def test_specs_and_rollout(variant: str, reward_mode: str) -> None:
     assert done[:, MAX_STEPS - 1].all() and done[:, -1].all()
 
 
-def test_trajectories_match_gymnasium_bit_for_bit_across_time_limit_resets() -> None:
+def test_trajectories_match_gymnasium_bit_for_bit_across_time_limit_resets(gym_env) -> None:
     """Observation, reward and truncation of every step, and the reset states, as gym.make's."""
     env = HalfCheetahEnv(2, max_steps=MAX_STEPS, seed=3, reward_mode="dense")
     steps = 2 * MAX_STEPS + 3
     data, starts = _walk(env, steps)
-    ref = _gym_env(MAX_STEPS)
+    ref = gym_env(MAX_STEPS)
     for i in range(2):
         t = 0
         while t < steps:
@@ -92,20 +108,18 @@ def test_trajectories_match_gymnasium_bit_for_bit_across_time_limit_resets() -> 
                 t += 1
                 if truncated:
                     break
-    ref.close()
 
 
-def test_resets_are_gymnasiums_start_distribution() -> None:
+def test_resets_are_gymnasiums_start_distribution(gym_env) -> None:
     env = HalfCheetahEnv(512, seed=0)
     env.reset()
-    ref = _gym_env(1000).unwrapped
+    ref = gym_env().unwrapped
     dq = env.qpos - ref.init_qpos
     assert np.abs(dq).max() <= 0.1 and np.abs(dq).max() > 0.09  # U(-0.1, 0.1) per joint
     assert 0.09 < env.qvel.std() < 0.11 and abs(env.qvel.mean()) < 0.01  # 0.1 * N(0, 1)
     again = HalfCheetahEnv(512, seed=0)
     again.reset()
     assert np.array_equal(again.qpos, env.qpos)  # seeded
-    ref.close()
 
 
 def test_partial_reset_resets_only_the_masked_envs() -> None:
@@ -122,8 +136,21 @@ def test_partial_reset_resets_only_the_masked_envs() -> None:
     assert out["episode_return"][1] == 0 and out["episode_return"][0] != 0
 
 
-def test_damping_variant_scales_exactly_the_front_leg_joints() -> None:
-    ref = _gym_env(1000).unwrapped.model
+def test_model_is_gymnasiums_without_writing_a_mujoco_log(gym_env, tmp_path) -> None:
+    ref = gym_env().unwrapped.model  # compiled with the file's deprecated settotalmass
+    assert (tmp_path / "MUJOCO_LOG.TXT").is_file()
+    (tmp_path / "MUJOCO_LOG.TXT").unlink()
+    _base_model.cache_clear()  # compile ours here, after the reference
+    ours = HalfCheetahEnv(1).mj_model
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+    fields = [name for name in dir(ref) if isinstance(getattr(ref, name), np.ndarray)]
+    assert len(fields) > 100
+    for name in fields:  # every array of the compiled model, masses and constants included
+        assert np.array_equal(getattr(ours, name), getattr(ref, name)), name
+
+
+def test_damping_variant_scales_exactly_the_front_leg_joints(gym_env) -> None:
+    ref = gym_env().unwrapped.model
     train_env, test_env = HalfCheetahEnv(1, variant="train"), HalfCheetahEnv(1, variant="test")
     front = {int(ref.jnt_dofadr[ref.joint(j).id]) for j in FRONT_LEG_JOINTS}
     assert len(front) == 3

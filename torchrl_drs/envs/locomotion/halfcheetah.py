@@ -73,6 +73,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import re
 from pathlib import Path
 from typing import Any
 
@@ -130,8 +131,24 @@ def model_path() -> Path:
 
 @functools.lru_cache(maxsize=1)
 def _base_model() -> mujoco.MjModel:
-    # compiled once per process (MuJoCo warns about the file's `settotalmass` on each compile)
-    return mujoco.MjModel.from_xml_path(str(model_path()))
+    """Gymnasium's model, compiled once per process.
+
+    The file's ``<compiler settotalmass="14">`` is deprecated in MuJoCo 3+: compiling
+    it prints a warning and writes ``MUJOCO_LOG.TXT`` into the working directory
+    (every run directory). So the attribute is taken out and applied as MuJoCo's
+    warning says, ``mj_setTotalmass`` then ``mj_setConst`` on the compiled model,
+    which gives the same masses, inertias and derived constants, bit for bit
+    (``tests/test_halfcheetah.py`` compares them and the trajectories with
+    ``gym.make``'s).
+    """
+    xml = model_path().read_text()
+    total = re.search(r'\ssettotalmass="([^"]+)"', xml)
+    if total is None:
+        return mujoco.MjModel.from_xml_path(str(model_path()))
+    model = mujoco.MjModel.from_xml_string(xml.replace(total.group(0), ""))
+    mujoco.mj_setTotalmass(model, float(total.group(1)))
+    mujoco.mj_setConst(model, mujoco.MjData(model))
+    return model
 
 
 def _build_model(front_damping_scale: float) -> mujoco.MjModel:
