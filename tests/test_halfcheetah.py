@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import torch
 from hydra import compose, initialize_config_module
-from torchrl.envs.utils import check_env_specs
+from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type
 
 from torchrl_drs.buffers import StageBuffers
 from torchrl_drs.envs import get_family
@@ -22,6 +22,8 @@ from torchrl_drs.envs.locomotion.halfcheetah import (
     SUCCESS_RETURN,
     HalfCheetahEnv,
     _base_model,
+    load_policy,
+    make_demos,
 )
 from torchrl_drs.stages import StageIndicatorTransform
 from torchrl_drs.trainer import make_env, train
@@ -231,11 +233,9 @@ TINY = [
     "algo.collector.learning_starts=64",
     "algo.replay.batch_size=32",
     "task.env.max_steps=20",
-    # random 20-step episodes have returns around -5: about half succeed at this threshold,
-    # so the one head gets success and failure states (no demos needed)
+    # random 20-step episodes have returns around -5: about half the agent's episodes
+    # succeed at this bar, so both stage buffers fill in a tiny run
     "+task.env.success_return=-5.0",
-    "reward.disc.batch_size=32",
-    "reward.disc.min_episodes=4",
     "total_steps=320",
     "log_every=160",
     "eval.every=0",
@@ -243,19 +243,42 @@ TINY = [
     "checkpoint.every=100000",
     "progress=false",
 ]
+DISC = ["reward.disc.batch_size=32", "reward.disc.min_episodes=4"]
 
 
-def test_drs_learns_on_train_and_is_reused_on_test(tmp_path: Path) -> None:
-    learn_dir, reuse_dir = tmp_path / "learn", tmp_path / "reuse"
-    train(_compose("halfcheetah_train", "reward=drs", *TINY), learn_dir)
+def test_the_human_reward_policy_gives_demos_for_drs_learning_then_reuse(tmp_path: Path) -> None:
+    """The whole chain: SAC on the env's own reward, its policy's demos, DrS learn, DrS reuse."""
+    dense_dir, learn_dir, reuse_dir = tmp_path / "dense", tmp_path / "learn", tmp_path / "reuse"
+    train(_compose("halfcheetah_train", "reward=dense", *TINY, config="reuse"), dense_dir)
+    policy = load_policy(dense_dir)
+    td = HalfCheetahEnv(3, seed=0).reset()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        a, b = policy(td.clone())["action"], policy(td.clone())["action"]
+    assert a.shape == (3, 6) and torch.equal(a, b) and a.abs().max() <= 1
+    # the tiny policy runs nowhere: a bar every episode clears, to test the plumbing
+    demos = make_demos(policy, 3, num_envs=4, max_steps=20, success_return=-1e9)
+    assert demos["episode"].unique().tolist() == [0, 1, 2] and demos.shape == (60,)
+    assert demos["next", "success"].sum() == 3 and demos["next", "stage"].max() == 1
+    demo_file = tmp_path / "demos.pt"
+    torch.save(demos.to_dict(), demo_file)
+
+    train(
+        _compose("halfcheetah_train", "reward=drs", f"demos={demo_file}", *TINY, *DISC), learn_dir
+    )
     rows = list(csv.DictReader((learn_dir / "metrics.csv").open()))
     assert any(r.get("disc/accuracy_head0") for r in rows)  # the head trained
-    assert any(float(r.get("disc/buffer0") or 0) > 0 and float(r["disc/buffer1"]) > 0 for r in rows)
+    assert any(float(r.get("disc/buffer0") or 0) > 0 for r in rows)
+    assert all(float(r["disc/buffer1"]) >= 60 for r in rows if r.get("disc/buffer1"))
     reward = learn_dir / "reward.pt"
     assert reward.is_file()
     final = train(
         _compose(
-            "halfcheetah_test", "reward=drs", f"reward.checkpoint={reward}", *TINY, config="reuse"
+            "halfcheetah_test",
+            "reward=drs",
+            f"reward.checkpoint={reward}",
+            *TINY,
+            *DISC,
+            config="reuse",
         ),
         reuse_dir,
     )
@@ -265,3 +288,8 @@ def test_drs_learns_on_train_and_is_reused_on_test(tmp_path: Path) -> None:
     ]
     values = [float(v) for v in sampled if v]
     assert values and all(-2.34 < v <= -1.0 for v in values)  # the DrS band of K = 1
+
+
+def test_load_policy_names_what_is_missing(tmp_path: Path) -> None:
+    with pytest.raises(FileNotFoundError, match="no config.yaml with an intact checkpoint"):
+        load_policy(tmp_path)

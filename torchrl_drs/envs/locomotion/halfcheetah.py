@@ -73,6 +73,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import os
 import re
 from pathlib import Path
 from typing import Any
@@ -81,6 +82,7 @@ import mujoco
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
@@ -97,6 +99,8 @@ __all__ = [
     "SUCCESS_RETURN",
     "VARIANTS",
     "HalfCheetahEnv",
+    "load_policy",
+    "make_demos",
     "model_path",
 ]
 
@@ -365,6 +369,89 @@ class HalfCheetahEnv(EnvBase):
             f"front_damping_scale={self.front_damping_scale}, max_steps={self.max_steps}, "
             f"success_return={self.success_return}, reward_mode={self.reward_mode!r})"
         )
+
+
+def load_policy(run_dir: str | os.PathLike) -> TensorDictModuleBase:
+    """The trained policy of a ``drs-learn`` / ``drs-reuse`` run directory, on the CPU.
+
+    Rebuilds the run's agent from its ``config.yaml`` and loads the networks of its
+    newest intact checkpoint (``<run_dir>/checkpoints``; every finished run has one).
+    Any task of this family works (the observation layout is the family's).
+
+    Examples:
+        >>> policy = load_policy("outputs/reuse/halfcheetah_train/dense/seed0/<time>")  # doctest: +SKIP
+    """
+    from omegaconf import OmegaConf
+    from torchrl.checkpoint import Checkpoint
+
+    from torchrl_drs.agents import make_agent
+    from torchrl_drs.rundir import find_intact_checkpoint
+
+    run_dir = Path(run_dir)
+    config = run_dir / "config.yaml"
+    ckpt = find_intact_checkpoint(run_dir / "checkpoints") if config.is_file() else None
+    if ckpt is None:
+        raise FileNotFoundError(
+            f"load_policy: {run_dir} has no config.yaml with an intact checkpoint under "
+            "checkpoints/. Fix: pass the run directory of a drs-learn / drs-reuse run that "
+            "wrote a checkpoint (every finished run does)."
+        )
+    cfg = OmegaConf.load(config)
+    if cfg.task.get("family") != FAMILY.name:
+        raise ValueError(
+            f"load_policy: {run_dir} is a run of task family {cfg.task.get('family')!r}, "
+            f"expected {FAMILY.name!r}."
+        )
+    spec = Bounded(-1.0, 1.0, shape=(6,), dtype=torch.float32)
+    agent = make_agent(cfg.algo, OBS_DIM, spec, "cpu", cfg.total_steps)
+    agent.loss.load_state_dict(Checkpoint.read_component(ckpt, "loss", map_location="cpu"))
+    return agent.policy
+
+
+def make_demos(
+    policy: Any,
+    num_episodes: int,
+    variant: str = "train",
+    seed: int = 0,
+    num_envs: int = 16,
+    **env_kwargs: Any,
+) -> TensorDict:
+    """Successful episodes (return > ``success_return``) of ``policy``, in the trainer's layout.
+
+    Rolls ``policy`` greedily (its deterministic action) on ``num_envs`` cheetahs
+    with the family's stage transform appended and keeps the episodes that
+    succeed (:func:`~torchrl_drs.demos.rollout_demos`) until ``num_episodes``. The
+    result, saved as ``torch.save(td.to_dict(), path)``, is what
+    ``drs-learn demos=<path>`` reads. HalfCheetah has no scripted demonstrator:
+    the policy is a trained agent's (:func:`load_policy`), as the paper's demos
+    come from trained RL agents.
+
+    Args:
+        policy: a TensorDict policy reading ``"observation"`` and writing ``"action"``.
+        num_episodes (int): successful episodes to return.
+        variant (str): the env variant. Defaults to ``"train"``.
+        seed (int): env seed. Defaults to ``0``.
+        num_envs (int): cheetahs rolled together. Defaults to ``16``.
+        **env_kwargs: further :class:`HalfCheetahEnv` options (e.g. ``max_steps``).
+
+    Examples:
+        >>> from torchrl.envs.utils import RandomPolicy
+        >>> env_kwargs = dict(max_steps=10, success_return=-5.0)  # a low bar, for the example
+        >>> policy = RandomPolicy(HalfCheetahEnv(8).full_action_spec)  # uniform random actions
+        >>> demos = make_demos(policy, 2, num_envs=8, **env_kwargs)
+        >>> demos["episode"].unique().tolist(), demos["next", "observation"].shape[-1]
+        ([0, 1], 17)
+    """
+    from torchrl.envs import TransformedEnv
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from torchrl_drs.demos import rollout_demos
+    from torchrl_drs.stages import StageIndicatorTransform
+
+    base = HalfCheetahEnv(num_envs, variant=variant, seed=seed, **env_kwargs)
+    env = TransformedEnv(base, StageIndicatorTransform({}, success_key=FAMILY.success_key))
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        return rollout_demos(env, policy, num_episodes, base.max_steps)
 
 
 #: The family, declared once (see :class:`~torchrl_drs.envs.family.TaskFamily`).
