@@ -16,14 +16,15 @@ per-round ratio to ``ours``.
   vectorization_mode="sync"|"async")`` (numpy in, numpy out, Gymnasium's own
   auto-reset; async runs one worker process per env);
 - ``torchrl_gymenv``: ``torchrl.envs.GymEnv("HalfCheetah-v5", num_envs=N)``
-  (torchrl's wrapper around Gymnasium's vector env) driven by
+  (torchrl's wrapper around Gymnasium's vector env: an ``AsyncVectorEnv``, one
+  worker process per env, so ``--skip gymenv`` at large ``--num-envs``) driven by
   ``step_and_maybe_reset``;
 - ``mj_rollout``: ``mujoco.rollout`` of the batch, one env step (5 physics
   steps) per call, states in and out (physics only: no observation or reward;
   it does not carry the solver warm start, so it is not Gymnasium's trajectory).
 
     OMP_NUM_THREADS=1 python benchmarks/bench_halfcheetah_env.py              # ~1 min
-    OMP_NUM_THREADS=1 python benchmarks/bench_halfcheetah_env.py --num-envs 128 --skip async
+    OMP_NUM_THREADS=1 python benchmarks/bench_halfcheetah_env.py --num-envs 128 --steps 20 --skip async gymenv
 """
 
 from __future__ import annotations
