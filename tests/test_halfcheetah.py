@@ -98,6 +98,11 @@ def test_trajectories_match_gymnasium_bit_for_bit_across_time_limit_resets(gym_e
             root = np.concatenate([qpos[i, 1:], qvel[i]]).astype(np.float32)
             assert torch.equal(data[i, t]["observation"], torch.from_numpy(root))
             assert float(data[i, t]["episode_return"]) == 0.0 and int(env.max_steps) == MAX_STEPS
+            if t:  # after a done: the root is the reset state, the done step's next the final one
+                final = data[i, t - 1]["next", "observation"]
+                assert bool(data[i, t - 1]["next", "done"]) and not torch.equal(
+                    final, data[i, t]["observation"]
+                )
             ret = 0.0
             while t < steps:
                 obs, reward, terminated, truncated, _ = ref.step(data[i, t]["action"].numpy())

@@ -245,7 +245,11 @@ class HalfCheetahEnv(EnvBase):
         self._qvel = np.zeros((num_envs, nv))
         self._t = np.zeros(num_envs, dtype=np.int64)
         self._return = np.zeros(num_envs)
-        assert OBS_DIM == nq - 1 + nv
+        if nq - 1 + nv != OBS_DIM:  # a Gymnasium model file of another layout
+            raise ValueError(
+                f"HalfCheetahEnv: {model_path()} has nq={nq}, nv={nv}: observations of "
+                f"{nq - 1 + nv} values, expected {OBS_DIM}. This env reads HalfCheetah-v5's model."
+            )
 
         b = (num_envs,)
         flag = Categorical(2, shape=b, dtype=torch.bool, device=device)
