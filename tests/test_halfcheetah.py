@@ -14,6 +14,7 @@ import torch
 from hydra import compose, initialize_config_module
 from torchrl.envs.utils import ExplorationType, check_env_specs, set_exploration_type
 
+from torchrl_drs.agents import load_agent
 from torchrl_drs.buffers import StageBuffers
 from torchrl_drs.envs import get_family
 from torchrl_drs.envs.locomotion.halfcheetah import (
@@ -22,7 +23,6 @@ from torchrl_drs.envs.locomotion.halfcheetah import (
     SUCCESS_RETURN,
     HalfCheetahEnv,
     _base_model,
-    load_policy,
     make_demos,
 )
 from torchrl_drs.stages import StageIndicatorTransform
@@ -255,7 +255,7 @@ def test_the_human_reward_policy_gives_demos_for_drs_learning_then_reuse(tmp_pat
     """The whole chain: SAC on the env's own reward, its policy's demos, DrS learn, DrS reuse."""
     dense_dir, learn_dir, reuse_dir = tmp_path / "dense", tmp_path / "learn", tmp_path / "reuse"
     train(_compose("halfcheetah_train", "reward=dense", *TINY, config="reuse"), dense_dir)
-    policy = load_policy(dense_dir)
+    policy = load_agent(dense_dir)[0].policy
     td = HalfCheetahEnv(3, seed=0).reset()
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         a, b = policy(td.clone())["action"], policy(td.clone())["action"]
@@ -293,8 +293,3 @@ def test_the_human_reward_policy_gives_demos_for_drs_learning_then_reuse(tmp_pat
     ]
     values = [float(v) for v in sampled if v]
     assert values and all(-2.34 < v <= -1.0 for v in values)  # the DrS band of K = 1
-
-
-def test_load_policy_names_what_is_missing(tmp_path: Path) -> None:
-    with pytest.raises(FileNotFoundError, match="no config.yaml with an intact checkpoint"):
-        load_policy(tmp_path)

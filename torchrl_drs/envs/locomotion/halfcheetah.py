@@ -73,7 +73,6 @@ from __future__ import annotations
 
 import copy
 import functools
-import os
 import re
 from pathlib import Path
 from typing import Any
@@ -82,7 +81,6 @@ import mujoco
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
-from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Bounded, Categorical, Composite, Unbounded
 from torchrl.envs import EnvBase
 
@@ -99,7 +97,6 @@ __all__ = [
     "SUCCESS_RETURN",
     "VARIANTS",
     "HalfCheetahEnv",
-    "load_policy",
     "make_demos",
     "model_path",
 ]
@@ -375,43 +372,6 @@ class HalfCheetahEnv(EnvBase):
         )
 
 
-def load_policy(run_dir: str | os.PathLike) -> TensorDictModuleBase:
-    """The trained policy of a ``drs-learn`` / ``drs-reuse`` run directory, on the CPU.
-
-    Rebuilds the run's agent from its ``config.yaml`` and loads the networks of its
-    newest intact checkpoint (``<run_dir>/checkpoints``; every finished run has one).
-    Any task of this family works (the observation layout is the family's).
-
-    Examples:
-        >>> policy = load_policy("outputs/reuse/halfcheetah_train/dense/seed0/<time>")  # doctest: +SKIP
-    """
-    from omegaconf import OmegaConf
-    from torchrl.checkpoint import Checkpoint
-
-    from torchrl_drs.agents import make_agent
-    from torchrl_drs.rundir import find_intact_checkpoint
-
-    run_dir = Path(run_dir)
-    config = run_dir / "config.yaml"
-    ckpt = find_intact_checkpoint(run_dir / "checkpoints") if config.is_file() else None
-    if ckpt is None:
-        raise FileNotFoundError(
-            f"load_policy: {run_dir} has no config.yaml with an intact checkpoint under "
-            "checkpoints/. Fix: pass the run directory of a drs-learn / drs-reuse run that "
-            "wrote a checkpoint (every finished run does)."
-        )
-    cfg = OmegaConf.load(config)
-    if cfg.task.get("family") != FAMILY.name:
-        raise ValueError(
-            f"load_policy: {run_dir} is a run of task family {cfg.task.get('family')!r}, "
-            f"expected {FAMILY.name!r}."
-        )
-    spec = Bounded(-1.0, 1.0, shape=(6,), dtype=torch.float32)
-    agent = make_agent(cfg.algo, OBS_DIM, spec, "cpu", cfg.total_steps)
-    agent.loss.load_state_dict(Checkpoint.read_component(ckpt, "loss", map_location="cpu"))
-    return agent.policy
-
-
 def make_demos(
     policy: Any,
     num_episodes: int,
@@ -427,8 +387,9 @@ def make_demos(
     succeed (:func:`~torchrl_drs.demos.rollout_demos`) until ``num_episodes``. The
     result, saved as ``torch.save(td.to_dict(), path)``, is what
     ``drs-learn demos=<path>`` reads. HalfCheetah has no scripted demonstrator:
-    the policy is a trained agent's (:func:`load_policy`), as the paper's demos
-    come from trained RL agents.
+    the policy is a trained agent's (``load_agent(run_dir)[0].policy``,
+    :func:`~torchrl_drs.agents.load_agent`), as the paper's demos came from trained
+    RL agents.
 
     Args:
         policy: a TensorDict policy reading ``"observation"`` and writing ``"action"``.
