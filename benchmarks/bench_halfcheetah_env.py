@@ -23,7 +23,7 @@ per-round ratio to ``ours``.
   steps) per call, states in and out (physics only: no observation or reward;
   it does not carry the solver warm start, so it is not Gymnasium's trajectory).
 
-    OMP_NUM_THREADS=1 python benchmarks/bench_halfcheetah_env.py              # ~1 min
+    OMP_NUM_THREADS=1 python benchmarks/bench_halfcheetah_env.py              # 1-3 min
     OMP_NUM_THREADS=1 python benchmarks/bench_halfcheetah_env.py --num-envs 128 --steps 20 --skip async gymenv
 """
 
