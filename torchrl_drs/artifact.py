@@ -16,13 +16,16 @@ import re
 import tempfile
 from importlib import metadata as _importlib_metadata
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from torchrl.data.tensor_specs import Composite
 from torchrl.envs import EnvBase
 
 from torchrl_drs.modules import StageDiscriminator
+
+if TYPE_CHECKING:
+    from torchrl_drs.gail import GAILDiscriminator
 
 __all__ = [
     "REWARD_FORMAT",
@@ -79,7 +82,9 @@ def atomic_torch_save(obj: Any, path: str | os.PathLike) -> Path:
 
 
 def save_reward(
-    path: str | os.PathLike, discriminator: StageDiscriminator, **metadata: Any
+    path: str | os.PathLike,
+    discriminator: StageDiscriminator | GAILDiscriminator,
+    **metadata: Any,
 ) -> Path:
     """Saves a learned reward: the heads, their masks and what they were trained on.
 
@@ -121,11 +126,13 @@ def save_reward(
 
 def load_reward(
     path: str | os.PathLike, map_location: str | torch.device = "cpu"
-) -> tuple[StageDiscriminator, dict[str, Any]]:
+) -> tuple[StageDiscriminator | GAILDiscriminator, dict[str, Any]]:
     """Loads a reward artifact written by :func:`save_reward` (``weights_only=True``).
 
     Returns:
-        ``(discriminator, metadata)``; the discriminator keeps its saved
+        ``(discriminator, metadata)``: a :class:`~torchrl_drs.StageDiscriminator`, or a
+        :class:`~torchrl_drs.gail.GAILDiscriminator` for an artifact of formulation
+        ``"gail_stages"``. The discriminator keeps its saved
         ``trained`` / ``done`` masks (call :meth:`StageDiscriminator.mark_all_trained`
         to freeze it for reuse).
 
@@ -159,7 +166,12 @@ def load_reward(
             f"{REWARD_FORMAT!r}, found {found!r}.{hint}"
         )
     meta = obj["metadata"]
-    disc = StageDiscriminator(meta["obs_dim"], meta["n_stages"], meta.get("hidden", 32))
+    if meta.get("formulation") == "gail_stages":  # the appendix E.2 baseline's discriminator
+        from torchrl_drs.gail import GAILDiscriminator
+
+        disc = GAILDiscriminator(meta["obs_dim"], meta["n_stages"], meta.get("hidden", 32))
+    else:
+        disc = StageDiscriminator(meta["obs_dim"], meta["n_stages"], meta.get("hidden", 32))
     disc.load_state_dict(obj["state_dict"])
     return disc.to(map_location), meta
 

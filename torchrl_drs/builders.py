@@ -181,6 +181,14 @@ def make_reward(cfg: DictConfig, env: EnvBase, device: torch.device) -> StageDis
         disc, meta = load_reward(rcfg.checkpoint, map_location=device)
         check_compatible(meta, env)
         saved = meta.get("formulation")
+        if (saved == "gail_stages") != (rcfg.formulation == "gail_stages"):  # gail.py hook
+            raise config_error(
+                "reward.formulation",
+                rcfg.formulation,
+                f"{saved!r}, the formulation {rcfg.checkpoint} was learned with",
+                f"Use reward={saved}: an agent-vs-demo (gail_stages) discriminator and DrS "
+                "stage heads are different models, not reusable as each other.",
+            )
         if (
             saved is not None
             and saved != rcfg.formulation
@@ -193,7 +201,7 @@ def make_reward(cfg: DictConfig, env: EnvBase, device: torch.device) -> StageDis
                 f"Use reward={saved} (or set reward.allow_formulation_mismatch=true to reuse "
                 "its heads under another formulation on purpose).",
             )
-        untrained = [k for k in range(disc.n_stages) if not bool(disc.trained[k])]
+        untrained = [k for k, trained in enumerate(disc.trained.tolist()) if not trained]
         disc.freeze()  # every head done, no gradients; `trained` kept as learned
         print(
             f"[drs] reusing reward {rcfg.checkpoint} (task family {meta.get('task_family')!r}, "
@@ -207,6 +215,10 @@ def make_reward(cfg: DictConfig, env: EnvBase, device: torch.device) -> StageDis
             )
         return disc
     hidden = (rcfg.get("disc") or {}).get("hidden", 32)  # unused by fixed formulations
+    if rcfg.formulation == "gail_stages":  # gail.py hook
+        from torchrl_drs.gail import GAILDiscriminator
+
+        return GAILDiscriminator(observation_dim(env), len(stage_names(cfg)), hidden).to(device)
     return StageDiscriminator(observation_dim(env), len(stage_names(cfg)), hidden=hidden).to(device)
 
 
@@ -228,6 +240,7 @@ def save_learned_reward(
         task_family=cfg.task.get("family"),
         env_id=OmegaConf.select(cfg, "task.env.env_id"),
         steps=steps,
+        **({"weight": float(cfg.reward.weight)} if cfg.reward.formulation == "gail_stages" else {}),
     )
 
 
@@ -369,6 +382,10 @@ def make_reward_learning(
     """
     if discriminator is None or not learns_reward(cfg):
         return None
+    if cfg.reward.formulation == "gail_stages":  # gail.py hook: same interface as RewardLearning
+        from torchrl_drs.gail import make_gail_learning
+
+        return make_gail_learning(cfg, discriminator, device)
     dcfg = cfg.reward.disc
     n_stages = discriminator.n_stages
     return RewardLearning(
@@ -429,7 +446,11 @@ def make_replay_buffer(
         storage=LazyTensorStorage(replay_capacity(cfg, resume_path), device=device),
         batch_size=cfg.algo.replay.batch_size,
     )
-    if reward is not None:
+    if reward is not None and cfg.reward.formulation == "gail_stages":  # gail.py hook
+        from torchrl_drs.gail import GAILStageRewardTransform
+
+        rb.append_transform(GAILStageRewardTransform(reward, weight=cfg.reward.weight))
+    elif reward is not None:
         rb.append_transform(StageRewardTransform(reward, formulation=cfg.reward.formulation))
     return rb
 

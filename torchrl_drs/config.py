@@ -23,7 +23,7 @@ __all__ = [
 
 #: Rewards that come from a learned discriminator (trained when phase=learn,
 #: loaded from ``reward.checkpoint`` when phase=reuse).
-LEARNED = ("drs", "sum_tanh")
+LEARNED = ("drs", "sum_tanh", "gail_stages")
 
 
 #: Keys of the flat ``algo`` layout -> where they are now (``conf/algo/_off_policy.yaml``):
@@ -215,6 +215,8 @@ def validate_config(cfg: DictConfig) -> None:
             reward.get("env_reward_mode"),
             "'sparse', 'dense' or 'normalized_dense'",
         )
+    if formulation == "gail_stages":
+        _check_gail(cfg)
     if cfg.phase == "reuse" and formulation in LEARNED and not reward.get("checkpoint"):
         raise config_error(
             "reward.checkpoint",
@@ -243,6 +245,32 @@ def validate_config(cfg: DictConfig) -> None:
     if not _has_env_factory(cfg):  # else the family's own (registered) code builds the env
         require_project_target(
             "task.env._target_", cfg.task.env.get("_target_"), "torchrl_drs.envs.ManiSkillEnv"
+        )
+
+
+def _check_gail(cfg: DictConfig) -> None:
+    """``reward=gail_stages``: a weight ``>= 0``, stage indicators on, and demos when learning."""
+    weight = cfg.reward.get("weight")
+    if isinstance(weight, bool) or not isinstance(weight, (int, float)) or weight < 0:
+        raise config_error(
+            "reward.weight",
+            weight,
+            "a number >= 0 (w in r = k + w * -log(1 - D(s')))",
+            "conf/reward/gail_stages.yaml sets 0.1.",
+        )
+    if cfg.reward.get("one_stage", False):
+        raise config_error(
+            "reward.one_stage",
+            True,
+            "false for reward=gail_stages (the baseline is GAIL *with* stage indicators)",
+            "For DrS without stage indicators use reward=one_stage.",
+        )
+    if cfg.phase == "learn" and not cfg.get("demos"):
+        raise config_error(
+            "demos",
+            cfg.get("demos"),
+            "a demo file: the GAIL discriminator's positives are the demos' states",
+            "Pass demos=/path/to/demos (the same file a DrS learning run takes).",
         )
 
 

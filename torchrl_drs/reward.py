@@ -14,9 +14,11 @@ from torchrl_drs.modules import StageDiscriminator
 
 __all__ = ["FORMULATIONS", "Formulation", "stage_reward", "StageRewardTransform"]
 
-Formulation = Literal["drs", "sum_tanh", "semi_sparse", "stage_offset"]
-#: The reward formulations :func:`stage_reward` knows.
-FORMULATIONS: tuple[str, ...] = ("drs", "sum_tanh", "semi_sparse", "stage_offset")
+Formulation = Literal["drs", "sum_tanh", "semi_sparse", "stage_offset", "gail_stages"]
+#: The reward formulations a config may name (``reward.formulation``): those of
+#: :func:`stage_reward`, and ``"gail_stages"`` (:mod:`torchrl_drs.gail`, the appendix E.2
+#: baseline, whose reward is :func:`torchrl_drs.gail.gail_stage_reward`).
+FORMULATIONS: tuple[str, ...] = ("drs", "sum_tanh", "semi_sparse", "stage_offset", "gail_stages")
 
 
 def _check_formulation(formulation: str) -> None:
@@ -60,6 +62,11 @@ def stage_reward(
         tensor([-2.0000, -1.5000, -1.0000])
     """
     _check_formulation(formulation)
+    if formulation == "gail_stages":
+        raise ValueError(
+            "stage_reward: formulation 'gail_stages' needs its weight and a GAILDiscriminator; "
+            "use torchrl_drs.gail.gail_stage_reward (or GAILStageRewardTransform)."
+        )
     n = discriminator.n_stages
     k = stage.squeeze(-1) if stage.shape == (*obs.shape[:-1], 1) else stage
     if k.shape != obs.shape[:-1]:
@@ -137,6 +144,11 @@ class StageRewardTransform(Transform):
         reward_key: NestedKey = "reward",
     ) -> None:
         _check_formulation(formulation)
+        if formulation == "gail_stages" and type(self)._reward is StageRewardTransform._reward:
+            raise ValueError(
+                "StageRewardTransform: formulation 'gail_stages' is written by "
+                "torchrl_drs.gail.GAILStageRewardTransform(discriminator, weight)."
+            )
         super().__init__(in_keys=[observation_key, stage_key], out_keys=[reward_key])
         self.discriminator = discriminator
         self.formulation = formulation
@@ -154,8 +166,12 @@ class StageRewardTransform(Transform):
                 f"{sorted(map(str, td.keys(True, True)))}). Put a StageIndicatorTransform "
                 "before it, or set observation_key / stage_key."
             )
-        td.set(self.reward_key, stage_reward(self.discriminator, obs, stage, self.formulation))
+        td.set(self.reward_key, self._reward(obs, stage))
         return td
+
+    def _reward(self, obs: torch.Tensor, stage: torch.Tensor) -> torch.Tensor:
+        """The reward of next states ``obs`` at ``stage``, ``[..., 1]`` (a subclass may change it)."""
+        return stage_reward(self.discriminator, obs, stage, self.formulation)
 
     def _call(self, next_tensordict: TensorDictBase) -> TensorDictBase:
         return self._write(next_tensordict)
