@@ -3,7 +3,7 @@
 Examples:
     >>> import torchrl_drs
     >>> sorted(torchrl_drs.FORMULATIONS)
-    ['drs', 'semi_sparse', 'stage_offset', 'sum_tanh']
+    ['drs', 'gail_stages', 'semi_sparse', 'stage_offset', 'sum_tanh']
 """
 
 from torchrl_drs.artifact import (
@@ -18,6 +18,7 @@ from torchrl_drs.buffers import StageBuffers, proportional_counts
 from torchrl_drs.demos import UnsafePickleError, load_reference_demos
 from torchrl_drs.early_stop import HeadEarlyStop
 from torchrl_drs.envs.family import register_resolver as _register_resolver
+from torchrl_drs.gail import GAILDiscriminator, GAILStageRewardTransform
 from torchrl_drs.modules import StageDiscriminator
 from torchrl_drs.objectives import DiscriminatorLoss
 from torchrl_drs.reward import FORMULATIONS, StageRewardTransform, stage_reward
@@ -31,6 +32,8 @@ __all__ = [
     "FORMULATIONS",
     "REWARD_FORMAT",
     "DiscriminatorLoss",
+    "GAILDiscriminator",
+    "GAILStageRewardTransform",
     "HeadEarlyStop",
     "RewardCompatibilityError",
     "StageBuffers",
