@@ -181,3 +181,27 @@ def test_bad_configs_give_clear_errors(learned, tmp_path):
     cfg.reward.one_stage = True
     with pytest.raises(Exception, match="Observation size mismatch"):
         make_reward(cfg, make_env(cfg, 1, seed=0), torch.device("cpu"))
+
+
+def test_ablation_recipe_learns_reuses_and_reports(tmp_path):
+    """recipes/point_pick_place_ablations.py end to end at a tiny budget (one seed)."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "recipes"))
+    import point_pick_place_ablations
+
+    point_pick_place_ablations.main(
+        [
+            *("--seeds", "1", "--demos", "4", "--learn-steps", "2048", "--reuse-steps", "1024"),
+            *("--eval-every", "1024", "--eval-episodes", "4", "--log-every", "1024"),
+            *("--learned", "gail_stages,one_stage", "--baselines", "sparse", "--jobs", "1"),
+            *("--out", str(tmp_path)),
+        ]
+    )
+    tables = (tmp_path / "tables.md").read_text()
+    assert "| env steps | gail_stages | one_stage |" in tables
+    assert "| env steps | gail_stages | one_stage | sparse |" in tables
+    _, meta = load_reward(tmp_path / "learn-one_stage-seed0" / "reward.pt")
+    assert meta["n_stages"] == 1 and meta["indicator_names"] == []  # read the 10-column demos
+    _, meta = load_reward(tmp_path / "learn-gail_stages-seed0" / "reward.pt")
+    assert meta["n_stages"] == 3 and meta["formulation"] == "gail_stages"
