@@ -119,6 +119,71 @@ def _table(out: Path, prefix: str, rewards: list[str], seeds: list[int], budget:
     return [*lines, "", *per_seed, *(["", *(f"- {n}" for n in notes)] if notes else [])]
 
 
+def _spearman(x, y) -> float:
+    """Rank correlation of two 1-D tensors (ties broken by order); NaN if either is constant."""
+    if bool((x == x[0]).all()) or bool((y == y[0]).all()):
+        return float("nan")
+    rx, ry = (v.argsort().argsort().double() for v in (x, y))
+    rx, ry = rx - rx.mean(), ry - ry.mean()
+    return float((rx * ry).sum() / (rx.norm() * ry.norm()))
+
+
+def reward_along_demos(artifact: Path, variant: str, episodes: int = 50) -> list[float]:
+    """Per stage ``k < K``: how the frozen reward orders a successful episode's steps in time.
+
+    On ``episodes`` scripted successful episodes of ``variant`` (seed 100, never seen while
+    learning), the mean over (episode, stage-``k`` segment of at least 3 steps) of the rank
+    correlation between the reward and the step index. 1: the reward rises steadily while
+    the episode makes progress within the stage (what a dense reward adds to the stage
+    index); 0: no order; NaN: constant within the stage. A diagnostic of this recipe, not
+    a number of the paper.
+    """
+    import torch
+
+    from torchrl_drs import load_reward
+    from torchrl_drs.envs.toy.point_pick_place import OBS_DIM, make_demos
+    from torchrl_drs.gail import gail_stage_reward
+    from torchrl_drs.reward import stage_reward
+
+    disc, meta = load_reward(artifact)
+    demos = make_demos(episodes, variant=variant, seed=100)
+    obs, stage = demos["next", "observation"], demos["next", "stage"].squeeze(-1)
+    if meta["n_stages"] == 1:  # one-stage: no indicator columns, stage = success
+        obs, stage = obs[..., :OBS_DIM], (stage == 3).long()
+    if meta["formulation"] == "gail_stages":
+        reward = gail_stage_reward(disc, obs, stage, meta.get("weight", 0.1))
+    else:
+        reward = stage_reward(disc, obs, stage, meta["formulation"])
+    reward = reward.squeeze(-1)
+    out = []
+    for k in range(meta["n_stages"]):
+        corr = []
+        for e in range(episodes):
+            seg = (demos["episode"] == e) & (stage == k)
+            if int(seg.sum()) >= 3:
+                corr.append(_spearman(reward[seg], torch.arange(int(seg.sum()))))
+        vals = torch.tensor(corr, dtype=torch.float64)
+        out.append(float(vals.nanmean()) if vals.numel() else float("nan"))
+    return out
+
+
+def _reward_table(out: Path, rewards: list[str], seeds: list[int]) -> list[str]:
+    lines = [
+        "| learned reward (seed) | variant | stage 0 | stage 1 | stage 2 |",
+        "|---|---|---|---|---|",
+    ]
+    for r in rewards:
+        for s in seeds:
+            artifact = out / f"learn-{r}-seed{s}" / "reward.pt"
+            if not artifact.is_file():
+                continue
+            for variant in ("train", "test"):
+                cells = [f"{v:.2f}" for v in reward_along_demos(artifact, variant)]
+                cells += ["-"] * (3 - len(cells))
+                lines.append(f"| {r} ({s}) | {variant} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3)
@@ -153,6 +218,14 @@ def main(argv: list[str] | None = None) -> None:
         "## Reuse on the TEST variant: a fresh agent on each frozen reward",
         "",
         *_table(out, "reuse-test", [*args.learned, *args.baselines], seeds, args.reuse_steps),
+        "",
+        "## The learned rewards along scripted successful episodes (no RL)",
+        "",
+        "Rank correlation of the frozen reward with time within each stage of 50 scripted",
+        "successful episodes per variant (`reward_along_demos`; 1 = rises steadily with",
+        "progress, 0 = no order):",
+        "",
+        *_reward_table(out, args.learned, seeds),
     ]
     (out / "tables.md").write_text("\n".join(lines) + "\n")
     print("\n".join(lines))
