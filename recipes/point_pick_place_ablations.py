@@ -8,6 +8,10 @@ reward, frozen, with a fresh agent on the TEST variant, beside the fixed ``spars
 ``results.md`` in ``--out``: the learning phase (train variant) and the reuse phase (test
 variant), greedy success mean +- std over seeds and the final per-stage reach rates.
 
+The default budget is the point experiment's (``recipes/point_pick_place_experiment.py``):
+learn 600k, reuse 500k env steps, i.e. 3 x (3 x 600k + 5 x 500k) = 12.9M env steps for
+3 seeds, about 70 min over 2 idle cores at ~1500 env steps/s per process.
+
     .venv/bin/python recipes/point_pick_place_ablations.py --seeds 3
     .venv/bin/python recipes/point_pick_place_ablations.py --out DIR --report-only
 
@@ -188,8 +192,8 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--demos", type=int, default=100, help="scripted success demos")
-    parser.add_argument("--learn-steps", type=int, default=400_000)
-    parser.add_argument("--reuse-steps", type=int, default=400_000)
+    parser.add_argument("--learn-steps", type=int, default=600_000)
+    parser.add_argument("--reuse-steps", type=int, default=500_000)
     parser.add_argument("--eval-every", type=int, default=50_000)
     parser.add_argument("--eval-episodes", type=int, default=64)
     parser.add_argument("--log-every", type=int, default=25_000)
