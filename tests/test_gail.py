@@ -201,6 +201,7 @@ def test_ablation_recipe_learns_reuses_and_reports(tmp_path):
     tables = (tmp_path / "tables.md").read_text()
     assert "| env steps | gail_stages | one_stage |" in tables
     assert "| env steps | gail_stages | one_stage | sparse |" in tables
+    assert "| gail_stages (0) | test |" in tables and "| one_stage (0) | train |" in tables
     _, meta = load_reward(tmp_path / "learn-one_stage-seed0" / "reward.pt")
     assert meta["n_stages"] == 1 and meta["indicator_names"] == []  # read the 10-column demos
     _, meta = load_reward(tmp_path / "learn-gail_stages-seed0" / "reward.pt")
