@@ -315,9 +315,15 @@ def _reward_pictures(job: dict[str, Any], out: Path, episodes: int) -> list[Path
     from torchrl_drs.inspection import inspect_artifact
     from torchrl_drs.trainer import validate_config
 
+    from torchrl_drs.artifact import load_reward
+
     artifact = Path(job["dir"]) / LEARN_DIR / "reward.pt"
     stem = f"reward_{job['reward']}_seed{job['seed']}"
     pictures = []
+    formulation = load_reward(artifact)[1].get("formulation", "drs")
+    if formulation == "gail_stages":  # the inspection draws stage_reward formulations only
+        print(f"[drs-compare] no reward pictures of {job['reward']} ({formulation}): not supported")
+        return pictures
     for variant in job["variants"]:
         cfg = compose_phase("learn", [f"task={job['tasks'][variant]}", f"reward={job['reward']}"])
         validate_config(cfg)
