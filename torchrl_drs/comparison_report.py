@@ -312,10 +312,9 @@ REWARD_PICTURES: dict[str, Callable[[Path, Path], Path]] = {
 
 def _reward_pictures(job: dict[str, Any], out: Path, episodes: int) -> list[Path]:
     """The pictures of one learned reward: the inspection on each variant, the family's own."""
+    from torchrl_drs.artifact import load_reward
     from torchrl_drs.inspection import inspect_artifact
     from torchrl_drs.trainer import validate_config
-
-    from torchrl_drs.artifact import load_reward
 
     artifact = Path(job["dir"]) / LEARN_DIR / "reward.pt"
     stem = f"reward_{job['reward']}_seed{job['seed']}"
