@@ -266,6 +266,14 @@ def test_the_human_reward_policy_gives_demos_for_drs_learning_then_reuse(tmp_pat
     assert demos["next", "success"].sum() == 3 and demos["next", "stage"].max() == 1
     demo_file = tmp_path / "demos.pt"
     torch.save(demos.to_dict(), demo_file)
+    # the same through the family (what drs-demos halfcheetah --agent <run> does)
+    from torchrl_drs.envs import get_family
+
+    get_family("halfcheetah").make_demos(
+        3, tmp_path / "agent.pt", agent=dense_dir, verbose=False, max_steps=20, success_return=-1e9
+    )
+    again = torch.load(tmp_path / "agent.pt", weights_only=True)
+    assert torch.equal(again["next"]["observation"], demos["next", "observation"])
 
     train(
         _compose("halfcheetah_train", "reward=drs", f"demos={demo_file}", *TINY, *DISC), learn_dir

@@ -173,20 +173,27 @@ def demos(argv: list[str] | None = None) -> None:
     except KeyError as err:
         parser.error(str(err.args[0]))
     if family.scripted_policy is None and family.demo_writer is None and args.agent is None:
-        parser.error(f"task family {family.name!r} has no scripted demonstrator.")
+        hint = (
+            " Fix: --agent <run dir> records a trained agent's demos."
+            if family.agent_demo_writer is not None
+            else ""
+        )
+        parser.error(f"task family {family.name!r} has no scripted demonstrator.{hint}")
     env_kwargs = {}
     if args.assets is not None:
         if family.asset_option is None:
             parser.error(f"--assets: task family {family.name!r} has no model sets.")
         env_kwargs[family.asset_option] = args.assets
-    if family.demo_writer is not None:
+    if family.demo_writer is not None or (
+        args.agent is not None and family.agent_demo_writer is not None
+    ):
         given = [
             flag
             for flag, on in (
                 ("--action-noise", args.action_noise != 0),
                 ("--no-stratify", not args.stratify),
                 ("--allow-missing-models", args.allow_missing_models),
-                ("--agent", args.agent is not None),
+                ("--agent", args.agent is not None and family.agent_demo_writer is None),
             )
             if on
         ]
@@ -196,7 +203,10 @@ def demos(argv: list[str] | None = None) -> None:
                 "writer, which has no such option (they apply to the scripted recorder of the "
                 "ManiSkill families). Fix: leave them out."
             )
-    suffix = ".pt" if family.demo_writer is not None else ".h5"
+    own_writer = family.demo_writer is not None or (
+        args.agent is not None and family.agent_demo_writer is not None
+    )
+    suffix = ".pt" if own_writer else ".h5"
     out = args.out or f"demos/{family.name}_{args.split}{suffix}"
     try:
         family.make_demos(
@@ -206,14 +216,14 @@ def demos(argv: list[str] | None = None) -> None:
             seed=args.seed,
             max_attempts=args.max_attempts,
             **(
-                dict(
+                {"agent": args.agent}
+                if own_writer
+                else dict(
                     action_noise=args.action_noise,
                     stratify=args.stratify,
                     allow_missing_models=args.allow_missing_models,
                     agent=args.agent,
                 )
-                if family.demo_writer is None
-                else {}
             ),
             **env_kwargs,
         )

@@ -89,6 +89,9 @@ class TaskFamily:
         demo_writer (Callable, optional): a family's own demo writer
             ``(num, out, *, split, seed, max_attempts, verbose, **env_kwargs) -> stats``,
             for families whose demos are not ManiSkill trajectories.
+        agent_demo_writer (Callable, optional): a non-ManiSkill family's writer of a
+            trained agent's demos, ``(policy, num, out, *, seed, max_attempts, verbose,
+            **env_kwargs) -> stats`` (``make_demos(agent=...)``, ``drs-demos --agent``).
         demo_assets (tuple[str, ...], optional): the model sets the scripted
             demonstrator works on (``None``: all of them).
         demo_count (int): how many demos the paper used. Defaults to ``100``.
@@ -122,6 +125,7 @@ class TaskFamily:
     asset_choices: tuple[str, ...] = ()
     scripted_policy: Callable[..., Any] | None = None
     demo_writer: Callable[..., dict[str, float]] | None = None
+    agent_demo_writer: Callable[..., dict[str, float]] | None = None
     demo_assets: tuple[str, ...] | None = None
     demo_count: int = 100
     demo_attempts: tuple[int, int] = (3, 10)
@@ -216,6 +220,14 @@ class TaskFamily:
         if self.split_option is not None:
             env_kwargs[self.split_option] = self.splits[split]
         common = dict(seed=seed, max_attempts=max_attempts, verbose=verbose)
+        if agent is not None and self.agent_demo_writer is not None:
+            if action_noise or stratify or not allow_missing_models:
+                raise ValueError(
+                    f"task family {self.name!r} records an agent's demos with its own writer, "
+                    "which has no action_noise / stratify / allow_missing_models."
+                )
+            trained = self._trained(agent)[0]
+            return self.agent_demo_writer(trained.policy, num, out, **common, **env_kwargs)
         if self.demo_writer is not None:
             if agent is not None:
                 raise ValueError(
@@ -235,16 +247,9 @@ class TaskFamily:
         if policy is not None:
             source["source_desc"] = f"{policy.__module__}.{policy.__qualname__}"
         if agent is not None:
-            from torchrl_drs.agents import load_agent
             from torchrl_drs.demos import AgentDemonstrator
 
-            trained, run_cfg = load_agent(agent)
-            if run_cfg.task.get("family") != self.name:
-                raise ValueError(
-                    f"agent={str(agent)!r}: that run trained on task family "
-                    f"{run_cfg.task.get('family')!r}, not {self.name!r}. Fix: pass a run of "
-                    f"a {self.name} task."
-                )
+            trained, run_cfg = self._trained(agent)
             mode = run_cfg.task.get("env", {}).get("control_mode", self.control_mode)
             if mode != self.control_mode:
                 raise ValueError(
@@ -285,6 +290,19 @@ class TaskFamily:
             **common,
             **env_kwargs,
         )
+
+    def _trained(self, agent: str | Path) -> tuple[Any, Any]:
+        """The agent of run ``agent`` (:func:`~torchrl_drs.agents.load_agent`), trained on this family."""
+        from torchrl_drs.agents import load_agent
+
+        trained, run_cfg = load_agent(agent)
+        if run_cfg.task.get("family") != self.name:
+            raise ValueError(
+                f"agent={str(agent)!r}: that run trained on task family "
+                f"{run_cfg.task.get('family')!r}, not {self.name!r}. Fix: pass a run of "
+                f"a {self.name} task."
+            )
+        return trained, run_cfg
 
     def check_asset(self, value: Any) -> None:
         """Raises a clear ``ValueError`` for a model set this family does not have."""

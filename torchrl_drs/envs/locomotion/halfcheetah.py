@@ -73,7 +73,9 @@ from __future__ import annotations
 
 import copy
 import functools
+import os
 import re
+import time
 from pathlib import Path
 from typing import Any
 
@@ -419,6 +421,32 @@ def make_demos(
         return rollout_demos(env, policy, num_episodes, base.max_steps)
 
 
+def _write_agent_demos(
+    policy: Any,
+    num: int,
+    out: str | os.PathLike,
+    *,
+    seed: int = 0,
+    max_attempts: int | None = None,
+    verbose: bool = True,
+    **env_kwargs: Any,
+) -> dict[str, float]:
+    """:func:`make_demos` of a trained agent saved as a ``.pt`` of ``td.to_dict()`` (``drs-demos --agent``)."""
+    del max_attempts  # rollout_demos bounds its own rollouts
+    start = time.perf_counter()
+    demos = make_demos(policy, num, seed=seed, **env_kwargs)
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    torch.save(demos.to_dict(), out)
+    if verbose:
+        print(f"[demos] {num} agent demos ({demos.numel()} transitions) -> {out}")
+    return {
+        "demos": float(num),
+        "seconds": time.perf_counter() - start,
+        "steps_per_demo": demos.numel() / num,
+    }
+
+
 #: The family, declared once (see :class:`~torchrl_drs.envs.family.TaskFamily`).
 FAMILY = register_family(
     TaskFamily(
@@ -430,6 +458,7 @@ FAMILY = register_family(
         split_option="variant",
         splits={"train": "train", "test": "test"},
         demo_count=100,
+        agent_demo_writer=_write_agent_demos,
         description="Gymnasium MuJoCo HalfCheetah-v5: success = episode return > 4800; "
         "test: front-leg damping x1.5",
     )
