@@ -335,6 +335,7 @@ def test_an_env_that_keeps_its_models_gets_new_ones_by_truncation_and_in_evaluat
     env = make_env(cfg, 2, seed=0)
     base = env.base_env
     assert base.reconfigures_itself and base.reconfigure_every == 3
+    env.reset()
     first = base.model_ids
     roll = env.rollout(7, break_when_any_done=False)  # torchrl resets the done envs itself
     truncated = roll["next", "truncated"][..., 0]
@@ -347,6 +348,7 @@ def test_an_env_that_keeps_its_models_gets_new_ones_by_truncation_and_in_evaluat
     env = make_env(_cfg("learn", "task=pick_place_test", *keep), 2, seed=0)
     base = env.base_env
     assert not base.reconfigures_itself
+    env.reset()  # the first reset after seeding loads the seeds' models
     first = base.model_ids
     env.reset()
     assert base.model_ids == first
