@@ -184,9 +184,11 @@ def demos(argv: list[str] | None = None) -> None:
         if family.asset_option is None:
             parser.error(f"--assets: task family {family.name!r} has no model sets.")
         env_kwargs[family.asset_option] = args.assets
-    if family.demo_writer is not None or (
+    # the family writes the demos itself (a .pt), not ManiSkill's scripted recorder
+    own_writer = family.demo_writer is not None or (
         args.agent is not None and family.agent_demo_writer is not None
-    ):
+    )
+    if own_writer:
         given = [
             flag
             for flag, on in (
@@ -203,9 +205,6 @@ def demos(argv: list[str] | None = None) -> None:
                 "writer, which has no such option (they apply to the scripted recorder of the "
                 "ManiSkill families). Fix: leave them out."
             )
-    own_writer = family.demo_writer is not None or (
-        args.agent is not None and family.agent_demo_writer is not None
-    )
     suffix = ".pt" if own_writer else ".h5"
     out = args.out or f"demos/{family.name}_{args.split}{suffix}"
     try:

@@ -220,12 +220,17 @@ class TaskFamily:
         if self.split_option is not None:
             env_kwargs[self.split_option] = self.splits[split]
         common = dict(seed=seed, max_attempts=max_attempts, verbose=verbose)
+        own_writer = self.demo_writer is not None or (
+            agent is not None and self.agent_demo_writer is not None
+        )
+        if own_writer and (action_noise or stratify or not allow_missing_models):
+            raise ValueError(
+                f"task family {self.name!r} writes its demos with its own writer, which "
+                "has no action_noise / stratify / allow_missing_models (got "
+                f"{action_noise=}, {stratify=}, {allow_missing_models=}). Fix: leave them "
+                "at their defaults."
+            )
         if agent is not None and self.agent_demo_writer is not None:
-            if action_noise or stratify or not allow_missing_models:
-                raise ValueError(
-                    f"task family {self.name!r} records an agent's demos with its own writer, "
-                    "which has no action_noise / stratify / allow_missing_models."
-                )
             trained = self._trained(agent)[0]
             return self.agent_demo_writer(trained.policy, num, out, **common, **env_kwargs)
         if self.demo_writer is not None:
@@ -233,13 +238,6 @@ class TaskFamily:
                 raise ValueError(
                     f"task family {self.name!r} writes its demos with its own writer, which "
                     "cannot record an agent (agent= is for the ManiSkill families)."
-                )
-            if action_noise or stratify or not allow_missing_models:
-                raise ValueError(
-                    f"task family {self.name!r} writes its demos with its own writer, which "
-                    "has no action_noise / stratify / allow_missing_models (got "
-                    f"{action_noise=}, {stratify=}, {allow_missing_models=}). Fix: leave them "
-                    "at their defaults."
                 )
             return self.demo_writer(num, out, **common, **env_kwargs)
         policy: Any = self.scripted_policy
