@@ -123,7 +123,9 @@ def tensor_bytes(components: dict[str, Any]) -> int:
     total = 0
     for value in components.values():
         total += storage_bytes(value)
-        total += sum(storage_bytes(b) for b in getattr(value, "_buffers", None) or [])
+        buffers = getattr(value, "_buffers", None)  # StageBuffers: a list of ReplayBuffers
+        if isinstance(buffers, list):  # (an nn.Module's _buffers is a dict of tensors)
+            total += sum(storage_bytes(b) for b in buffers)
         if isinstance(value, (torch.nn.Module, torch.optim.Optimizer)):
             stack: list[Any] = [value.state_dict()]
             while stack:
