@@ -73,16 +73,10 @@ import torch.nn.functional as F
 from _timing import OtherLoad, quartiles
 from torch import nn
 
-#: Pieces of a loop, in the trainer's phase names (torchrl_drs.metrics.PHASES minus eval).
-PIECES = (
-    "collect",
-    "replay_extend",
-    "stage_routing",
-    "replay_sample",
-    "agent_update",
-    "disc_step",
-    "logging",
-)
+from torchrl_drs.metrics import PHASES
+
+#: Pieces of a loop: the trainer's timed phases (torchrl_drs.metrics.PHASES) but eval.
+PIECES = tuple(p for p in PHASES if p != "eval")
 LABELS = {
     "collect": "collect (env + policy)",
     "replay_extend": "replay extend",
