@@ -110,3 +110,25 @@ def test_make_agent_builds_project_agents_only(monkeypatch):
     monkeypatch.setattr(torchrl_drs.agents, "NotAnAgent", _NotAnAgent, raising=False)
     with pytest.raises(TypeError, match="lacks the torchrl_drs.agents.Agent interface"):
         make_agent({"agent": {"_target_": "torchrl_drs.agents.NotAnAgent"}}, 5, spec)
+
+
+def test_a_non_finite_sac_update_is_skipped_and_reported_by_check_finite():
+    """No host read per update: the step is skipped on the device, check_finite() raises once."""
+    torch.manual_seed(0)
+    agent = SACAgent(5, Bounded(-1.0, 1.0, shape=(2,)), hidden=16, depth=1)
+    agent.update(_batch())
+    agent.check_finite()  # finite so far
+    before = {k: v.clone() for k, v in agent.loss.state_dict().items()}
+    bad = _batch()
+    bad["next", "reward"][3] = float("nan")
+    agent.update(bad)  # does not raise: nothing is read back here
+    after = agent.loss.state_dict()
+    # online networks, entropy coefficient and Adam untouched; the targets move towards
+    # the (unchanged) online weights as every soft update does
+    moved = [k for k in before if not torch.equal(before[k], after[k])]
+    assert moved and all("target" in k for k in moved), moved
+    with pytest.raises(FloatingPointError, match=r"SAC update: non-finite \['loss_qvalue'"):
+        agent.check_finite()
+    agent.update(_batch())
+    agent.check_finite()  # reported once; a finite update afterwards steps again
+    assert not torch.equal(agent.loss.state_dict()["log_alpha"], before["log_alpha"])

@@ -227,3 +227,32 @@ def test_no_step_when_every_head_with_data_is_done():
     disc.done[0] = True
     opt = torch.optim.Adam(disc.parameters())
     assert discriminator_step(DiscriminatorLoss(disc), opt, buffers, 8) is None  # no crash
+
+
+def test_a_guarded_non_finite_step_is_skipped_on_the_device_and_reported_once():
+    """With a fused Adam and a NonFiniteSkip guard nothing is read back per step."""
+    from torchrl_drs.objectives import NonFiniteSkip, discriminator_step
+
+    disc = StageDiscriminator(2, 1)
+    buffers = StageBuffers(1)
+    buffers.add_demos(TensorDict(next=TensorDict(observation=torch.ones(4, 2)), batch_size=[4]))
+    episode = TensorDict(
+        next=TensorDict(
+            observation=torch.full((4, 2), float("nan")),
+            stage=torch.zeros(4, 1, dtype=torch.long),
+            done=torch.arange(4).eq(3).unsqueeze(-1),
+        ),
+        batch_size=[4],
+    )
+    buffers.extend(episode)
+    before = {k: v.clone() for k, v in disc.state_dict().items()}
+    opt = torch.optim.Adam(disc.parameters(), fused=True)
+    guard = NonFiniteSkip(("loss_discriminator",))
+    out = discriminator_step(DiscriminatorLoss(disc), opt, buffers, 8, guard=guard)
+    assert out is not None  # no exception yet: the step was skipped on the device
+    after = disc.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)
+    assert not disc.trained.any() and not opt.state[next(disc.parameters())]["step"]
+    with pytest.raises(FloatingPointError, match=r"non-finite \['loss_discriminator'\].*skipped"):
+        guard.check()
+    guard.check()  # reported once, then cleared

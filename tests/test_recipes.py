@@ -253,6 +253,33 @@ def test_non_finite_loss_stops_after_checkpoint(tmp_path):
     assert len(saved) == 1
 
 
+def test_a_non_finite_sac_update_stops_the_run_within_its_round_after_a_checkpoint(tmp_path):
+    """SAC skips a non-finite update on the device and the trainer reads the flags per round."""
+    from torchrl_drs.trainer import NonFiniteError, train
+
+    with initialize_config_module("torchrl_drs.conf", version_base=None):
+        cfg = compose(
+            "reuse",
+            overrides=[
+                "task=point_pick_place_test",
+                "algo=sac_cpu",
+                "reward=sparse",
+                "algo.agent.lr=1e30",
+                "algo.collector.num_envs=16",
+                "algo.collector.learning_starts=256",
+                "total_steps=4000",
+                "eval.episodes=0",
+                "progress=false",
+                "checkpoint.every=100000",
+            ],
+        )
+    with pytest.raises(NonFiniteError, match=r"SAC update: non-finite \[.*skipped") as err:
+        train(cfg, tmp_path)
+    assert "in the updates up to env step" in str(err.value) and "checkpointed" in str(err.value)
+    saved = [p for p in (tmp_path / "checkpoints").iterdir() if p.name.startswith("checkpoint-")]
+    assert len(saved) == 1
+
+
 def test_resume_can_extend_the_budget(tmp_path):
     common = [
         "task=navigation_train",

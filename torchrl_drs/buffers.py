@@ -385,8 +385,9 @@ class StageBuffers:
 
         Returns:
             TensorDict of batch size ``[K, n]`` with ``("success", "observation")``,
-            ``("failure", "observation")`` and ``"has_data"``; a head without data gets
-            zero rows and ``has_data=False``.
+            ``("failure", "observation")`` (on :attr:`device`) and ``"has_data"`` (on the
+            CPU, where the loss decides which heads take a step); a head without data
+            gets zero rows and ``has_data=False``.
         """
         if self._obs_dim is None:
             raise RuntimeError("StageBuffers.sample: all buffers are empty; nothing to sample.")
@@ -407,9 +408,9 @@ class StageBuffers:
         return TensorDict(
             success=TensorDict(observation=obs[:, 0], batch_size=batch),
             failure=TensorDict(observation=obs[:, 1], batch_size=batch),
-            has_data=has.to(self.device).unsqueeze(-1).expand(*batch),
+            # on the host: which heads take a step is decided there (no sync per step)
+            has_data=has.unsqueeze(-1).expand(*batch),
             batch_size=batch,
-            device=self.device,
         )
 
     # ------------------------------------------------------------ persistence

@@ -38,7 +38,8 @@ from torchrl_drs.early_stop import HeadEarlyStop
 from torchrl_drs.envs.family import get_family
 from torchrl_drs.metrics import Evaluation
 from torchrl_drs.modules import StageDiscriminator
-from torchrl_drs.objectives import DiscriminatorLoss, discriminator_step
+from torchrl_drs.objectives import DiscriminatorLoss, NonFiniteSkip, discriminator_step
+from torchrl_drs.replay import FilledRowsCheckpointer
 from torchrl_drs.reward import StageRewardTransform
 from torchrl_drs.rundir import MANIFEST, check_disk_space, tensor_bytes, write_manifest
 from torchrl_drs.stages import StageIndicatorTransform
@@ -275,6 +276,7 @@ class RewardLearning:
     early_stop: HeadEarlyStop
     batch_size: int  # success and failure states per head per step
     _warned: set[int] = field(default_factory=set)  # heads whose saturation was reported
+    _guard: NonFiniteSkip = field(default_factory=lambda: NonFiniteSkip(("loss_discriminator",)))
 
     def route(self, batch: TensorDictBase) -> torch.Tensor:
         """Routes the batch's finished episodes into the stage buffers and counts their stages for early stop."""
@@ -283,13 +285,22 @@ class RewardLearning:
         return highest
 
     def step(self, record: Callable[[str, Any], None] | None = None) -> TensorDictBase | None:
-        """One :func:`~torchrl_drs.objectives.discriminator_step`; ``record`` gets each active head's accuracy."""
-        out = discriminator_step(self.loss, self.optimizer, self.buffers, self.batch_size)
+        """One :func:`~torchrl_drs.objectives.discriminator_step`; ``record`` gets each active head's accuracy.
+
+        A non-finite loss skips its step on the device; :meth:`check_finite` raises.
+        """
+        out = discriminator_step(
+            self.loss, self.optimizer, self.buffers, self.batch_size, guard=self._guard
+        )
         # NaN for an inactive head (the window leaves it out): no read-back per step
         if out is not None and record is not None:
             for k, accuracy in enumerate(out["accuracy_per_head"].unbind()):
                 record(f"disc/accuracy_head{k}", accuracy)
         return out
+
+    def check_finite(self) -> None:
+        """Raises :class:`FloatingPointError` if a step since the last call had a non-finite loss (one read)."""
+        self._guard.check()
 
     def end_window(self, window: Mapping[str, float] | None = None) -> dict[str, float]:
         """Judges head early stop on the window's episodes; returns the heads' states and buffer sizes.
@@ -446,6 +457,7 @@ def make_replay_buffer(
     rb = ReplayBuffer(
         storage=LazyTensorStorage(replay_capacity(cfg, resume_path), device=device),
         batch_size=cfg.algo.replay.batch_size,
+        checkpointer=FilledRowsCheckpointer(),  # torchrl's writes the whole capacity
     )
     if reward is not None and cfg.reward.formulation == "gail_stages":  # gail.py hook
         from torchrl_drs.gail import GAILStageRewardTransform

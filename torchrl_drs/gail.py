@@ -29,7 +29,7 @@ The parts, each in the role its DrS counterpart has:
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import torch
@@ -43,6 +43,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import RandomSampler
 from torchrl.objectives import GAILLoss
 
+from torchrl_drs.objectives import NonFiniteSkip
 from torchrl_drs.reward import StageRewardTransform
 
 __all__ = [
@@ -460,6 +461,7 @@ class GAILLearning:
     loss: GAILLoss
     optimizer: torch.optim.Optimizer
     batch_size: int
+    _guard: NonFiniteSkip = field(default_factory=lambda: NonFiniteSkip(("gail/loss",)))
 
     @classmethod
     def build(
@@ -484,16 +486,15 @@ class GAILLearning:
 
         ``record`` gets ``gail/loss``, ``gail/accuracy`` (demos with ``D > 0.5`` and agent
         states with ``D < 0.5``, half each) and the mean ``D`` on each side, measured on
-        the step's batch before the step. Raises :class:`FloatingPointError` before
-        stepping on a non-finite loss.
+        the step's batch before the step. A non-finite loss skips its step on the
+        device (no host read per step); :meth:`check_finite` raises.
         """
         if not self.buffers.has_data():
             return None
         batch = self.buffers.sample(self.batch_size)
         out = self.loss(batch)
         loss = out["loss"]
-        if not torch.isfinite(loss):
-            raise FloatingPointError("non-finite GAIL discriminator loss")
+        self._guard.arm(self.optimizer, loss)
         self.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         self.optimizer.step()
@@ -514,6 +515,10 @@ class GAILLearning:
             record("gail/d_demo", d_demo.mean())
             record("gail/d_agent", d_agent.mean())
         return out
+
+    def check_finite(self) -> None:
+        """Raises :class:`FloatingPointError` if a step since the last call had a non-finite loss (one read)."""
+        self._guard.check()
 
     def end_window(self, window: Mapping[str, float] | None = None) -> dict[str, float]:
         """The pools' sizes and whether the discriminator has trained (no early stop to judge)."""

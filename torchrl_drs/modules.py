@@ -157,6 +157,29 @@ class StageDiscriminator(nn.Module):
         """The device of the heads' weights."""
         return getattr(self, _W1)[0].device
 
+    def done_host(self) -> torch.Tensor:
+        """``done`` as a CPU bool ``[K]``, copied from the device only when ``done`` changed.
+
+        A discriminator step decides on the host which heads take part (per-head
+        parameters), every step; reading ``done`` from a GPU each time would be a
+        device-to-host sync per step. The copy is keyed on the buffer tensor and its
+        in-place version counter, so every write (``|=``, ``fill_``,
+        ``load_state_dict``, ``.to()``) is seen.
+
+        Examples:
+            >>> disc = StageDiscriminator(3, 2)
+            >>> disc.done_host()
+            tensor([False, False])
+            >>> disc.done[1] = True
+            >>> disc.done_host()
+            tensor([False,  True])
+        """
+        src, seen = self.done, getattr(self, "_done_host_seen", None)
+        if seen is None or seen[0] is not src or seen[1] != src._version:
+            self._done_host = src.to("cpu", copy=True)
+            self._done_host_seen = (src, src._version)  # holds src: its id is not reused
+        return self._done_host
+
     def logits(self, obs: torch.Tensor) -> torch.Tensor:
         """Evaluates every head on the same observations.
 

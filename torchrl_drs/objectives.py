@@ -16,7 +16,65 @@ from torchrl_drs.modules import StageDiscriminator
 if TYPE_CHECKING:
     from torchrl_drs.buffers import StageBuffers
 
-__all__ = ["DiscriminatorLoss", "discriminator_step"]
+__all__ = ["DiscriminatorLoss", "NonFiniteSkip", "discriminator_step"]
+
+
+class NonFiniteSkip:
+    """Skips an optimiser step on a non-finite loss without reading the loss back to the host.
+
+    Checking ``torch.isfinite(loss)`` in Python before each step is a device-to-host
+    sync per update on a GPU. Instead, :meth:`arm` hands a fused Adam the flag as its
+    ``found_inf`` (the input ``torch.amp.GradScaler`` uses), so the step of a
+    non-finite loss is skipped on the device (parameters, moments and step count
+    untouched), and accumulates which losses were non-finite; :meth:`check`, called
+    once per round, reads that back once and raises :class:`FloatingPointError`
+    naming them. An optimiser that is not fused cannot skip on the device: for it,
+    :meth:`arm` checks (and raises) at once, as before.
+
+    Examples:
+        >>> import torch
+        >>> p = torch.nn.Parameter(torch.ones(2))
+        >>> opt = torch.optim.Adam([p], lr=0.1, fused=True)
+        >>> guard = NonFiniteSkip(("loss",))
+        >>> loss = (p * float("nan")).sum()
+        >>> guard.arm(opt, loss)
+        >>> loss.backward(); opt.step()
+        >>> p.detach()  # the step was skipped
+        tensor([1., 1.])
+        >>> guard.check()
+        Traceback (most recent call last):
+        ...
+        FloatingPointError: non-finite ['loss'] (those steps were skipped: the parameters are the last finite step's)
+    """
+
+    def __init__(self, names: tuple[str, ...]) -> None:
+        self.names = tuple(names)
+        self._bad: torch.Tensor | None = None  # bool [len(names)], on the losses' device
+
+    def arm(self, optimizer: torch.optim.Optimizer, *losses: torch.Tensor) -> None:
+        """Sets ``optimizer`` to skip its next step if any of ``losses`` (one per name) is not finite."""
+        if len(losses) != len(self.names):
+            raise ValueError(f"NonFiniteSkip.arm: {len(losses)} losses for names {self.names}")
+        bad = ~torch.isfinite(torch.stack([x.detach().reshape(()).float() for x in losses]))
+        if not all(group.get("fused") for group in optimizer.param_groups):
+            if bool(bad.any()):  # no device-side skip without a fused optimiser
+                names = [n for n, b in zip(self.names, bad.tolist(), strict=True) if b]
+                raise FloatingPointError(f"non-finite {names}")
+            return
+        optimizer.found_inf = bad.any().float()
+        self._bad = bad if self._bad is None else self._bad | bad
+
+    def check(self) -> None:
+        """Raises :class:`FloatingPointError` if an armed step since the last check was skipped (one read)."""
+        if self._bad is None:
+            return
+        bad, self._bad = self._bad.tolist(), None
+        if any(bad):
+            names = [n for n, b in zip(self.names, bad, strict=True) if b]
+            raise FloatingPointError(
+                f"non-finite {names} (those steps were skipped: the parameters are the "
+                "last finite step's)"
+            )
 
 
 class DiscriminatorLoss(LossModule):
@@ -110,8 +168,10 @@ class DiscriminatorLoss(LossModule):
             has_data = torch.ones(n, dtype=torch.bool, device=success.device)
         elif has_data.ndim == 2:
             has_data = has_data.any(-1)
-        # on the CPU: which heads get a gradient is decided in Python (per-head params)
-        active = has_data.to("cpu", torch.bool) & ~disc.done.cpu()
+        # on the CPU: which heads get a gradient is decided in Python (per-head params);
+        # StageBuffers.sample keeps has_data on the CPU and done_host() reads the device
+        # only when done changed, so neither is a sync per step
+        active = has_data.to("cpu", torch.bool) & ~disc.done_host()
         grad_heads = active if torch.is_grad_enabled() else None
         # the heads' weights stacked once for both sides
         weights = disc.stacked(grad_heads)
@@ -142,10 +202,13 @@ def discriminator_step(
     optimizer: torch.optim.Optimizer,
     buffers: StageBuffers,
     batch_size: int,
+    guard: NonFiniteSkip | None = None,
 ) -> TensorDictBase | None:
     """One discriminator step for every head still training (docs/method.md §3); ``None`` if there is none.
 
-    Raises :class:`FloatingPointError` before stepping when the loss is not finite.
+    Raises :class:`FloatingPointError` before stepping when the loss is not finite;
+    with a ``guard`` (:class:`NonFiniteSkip`), the step is skipped on the device
+    instead and ``guard.check()`` raises later, without a host read per step.
 
     Examples:
         >>> import torch
@@ -159,14 +222,22 @@ def discriminator_step(
     """
     disc = loss.discriminator
     has_data = buffers.has_data()  # once per step: the batch below reuses it
-    # no head both open and with data (e.g. the trained ones done, the rest still empty)
-    if not bool((has_data & ~disc.done.cpu()).any()):
+    # no head both open and with data (e.g. the trained ones done, the rest still empty);
+    # host-side lists, not a read of a device tensor
+    open_heads = zip(has_data.tolist(), disc.done_host().tolist(), strict=True)
+    if not any(has and not done for has, done in open_heads):
         return None
     out = loss(buffers.sample(batch_size, has_data=has_data))
-    if not torch.isfinite(out["loss_discriminator"]):
-        raise FloatingPointError("non-finite loss_discriminator")
+    if guard is None:
+        if not torch.isfinite(out["loss_discriminator"]):
+            raise FloatingPointError("non-finite loss_discriminator")
+    else:
+        guard.arm(optimizer, out["loss_discriminator"])
     optimizer.zero_grad(set_to_none=True)
     out["loss_discriminator"].backward()
     optimizer.step()
-    loss.discriminator.mark_trained(out["active_heads"])  # only heads that took this step
+    stepped = out["active_heads"]  # only heads that took this step (none if it was skipped)
+    if guard is not None:
+        stepped = stepped & torch.isfinite(out["loss_discriminator"].detach())
+    loss.discriminator.mark_trained(stepped)
     return out

@@ -49,7 +49,9 @@ def stage_reward(
     Args:
         discriminator (StageDiscriminator): the heads (only read).
         obs (torch.Tensor): next observations ``[..., obs_dim]``.
-        stage (torch.Tensor): their stages, ``[...]`` or ``[..., 1]``, in ``0..K``.
+        stage (torch.Tensor): their stages, ``[...]`` or ``[..., 1]``, in ``0..K``. On the
+            CPU a value outside raises ``ValueError``; on an accelerator (where checking
+            would be a host sync per call) it gets a NaN reward.
         formulation (str): one of :data:`FORMULATIONS`. Defaults to ``"drs"``.
 
     Returns:
@@ -75,13 +77,41 @@ def stage_reward(
             f"or {(*obs.shape[:-1], 1)} to match the observation {tuple(obs.shape)}."
         )
     k = k.long()
-    if k.numel():
-        low, high = (int(v) for v in torch.aminmax(k))  # one pass, one read
+    invalid = None
+    if k.numel() and _check_on_host(k):
+        low, high = torch.aminmax(k)  # one pass
+        low, high = int(low), int(high)
         if low < 0 or high > n:
             raise ValueError(
                 f"stage_reward: stage values must be in 0..{n} (K={n}), got "
                 f"[{low}, {high}]. Is the discriminator built for this task?"
             )
+    elif k.numel():  # on an accelerator: no read-back per call; a bad stage gives NaN
+        invalid = (k < 0) | (k > n)
+        k = k.clamp(0, n)
+    reward = _stage_reward(discriminator, obs, k, n, formulation)
+    if invalid is not None:
+        reward = reward.masked_fill(invalid.unsqueeze(-1), float("nan"))
+    return reward
+
+
+def _check_on_host(stage: torch.Tensor) -> bool:
+    """Whether :func:`stage_reward` validates ``stage`` eagerly: on the CPU, where reading it is free.
+
+    On an accelerator that read would be a device-to-host sync on every sample of the
+    replay buffer; there an out-of-range stage yields a NaN reward instead, which the
+    trainer's non-finite check stops on within the round.
+    """
+    return stage.device.type == "cpu"
+
+
+def _stage_reward(
+    discriminator: StageDiscriminator,
+    obs: torch.Tensor,
+    k: torch.Tensor,
+    n: int,
+    formulation: Formulation,
+) -> torch.Tensor:
     if formulation == "semi_sparse":
         return k.to(torch.float32).unsqueeze(-1)
     if formulation == "stage_offset":

@@ -104,9 +104,10 @@ def refuse_unsafe_pickles(checkpoint: str | os.PathLike) -> None:
 def tensor_bytes(components: dict[str, Any]) -> int:
     """About the bytes of tensors a checkpoint of ``components`` writes (no copies made).
 
-    Counts replay buffer storages as allocated (torchrl saves a whole preallocated
-    storage, not only its filled rows), the storages of a component's ``_buffers``
-    (:class:`~torchrl_drs.buffers.StageBuffers`: at most that, it saves filled rows),
+    Counts a replay buffer's storage as torchrl writes it: the filled rows with
+    :class:`~torchrl_drs.replay.FilledRowsCheckpointer` (the agent's buffer), the whole
+    allocated storage otherwise; the filled rows of a component's ``_buffers``
+    (:class:`~torchrl_drs.buffers.StageBuffers`, whose state dict holds filled rows);
     and the tensors of modules' and optimizers' state dicts.
 
     Examples:
@@ -116,8 +117,13 @@ def tensor_bytes(components: dict[str, Any]) -> int:
     """
     import torch
 
-    def storage_bytes(rb: Any) -> int:
-        data = getattr(getattr(rb, "storage", None), "_storage", None)
+    from torchrl_drs.replay import FilledRowsCheckpointer, filled_bytes
+
+    def storage_bytes(rb: Any, filled: bool = False) -> int:
+        storage = getattr(rb, "storage", None)
+        if filled or isinstance(getattr(storage, "checkpointer", None), FilledRowsCheckpointer):
+            return filled_bytes(storage)
+        data = getattr(storage, "_storage", None)
         return int(data.bytes()) if data is not None and hasattr(data, "bytes") else 0
 
     total = 0
@@ -125,7 +131,7 @@ def tensor_bytes(components: dict[str, Any]) -> int:
         total += storage_bytes(value)
         buffers = getattr(value, "_buffers", None)  # StageBuffers: a list of ReplayBuffers
         if isinstance(buffers, list):  # (an nn.Module's _buffers is a dict of tensors)
-            total += sum(storage_bytes(b) for b in buffers)
+            total += sum(storage_bytes(b, filled=True) for b in buffers)
         if isinstance(value, (torch.nn.Module, torch.optim.Optimizer)):
             stack: list[Any] = [value.state_dict()]
             while stack:
@@ -166,9 +172,9 @@ def check_disk_space(directory: str | os.PathLike, need: int, what: str) -> None
     raise OSError(
         errno.ENOSPC,
         f"{what} needs about {need / 1e9:.2f} GB in {directory}, and {free / 1e9:.2f} GB is "
-        "free there. The replay buffer is preallocated for algo.replay.buffer_size rows "
-        "(total_steps when null) and each checkpoint saves it whole. Fix: free disk space, "
-        "set algo.replay.buffer_size (or checkpoint.keep_last=1), or give the run a "
+        "free there. Each checkpoint holds the replay buffer's filled rows (up to "
+        "algo.replay.buffer_size, total_steps when null) and checkpoint.keep_last are kept. "
+        "Fix: free disk space, set algo.replay.buffer_size (or checkpoint.keep_last=1), or give the run a "
         "directory on a larger disk (hydra.run.dir=...); the previous checkpoint is intact.",
     )
 

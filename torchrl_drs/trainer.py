@@ -190,8 +190,10 @@ def update_round(
     Records in ``window`` the sampled (training) reward of every update, the active
     heads' accuracies of every discriminator step and the last update's
     :data:`LOSS_KEYS`. Timed as the ``replay_sample``, ``agent_update`` and
-    ``disc_step`` phases. Raises :class:`NonFiniteError` on a non-finite loss, before
-    stepping (``train`` checkpoints the last good state first).
+    ``disc_step`` phases. Raises :class:`NonFiniteError` on a non-finite loss: no step
+    is taken on one (an agent with ``check_finite``, and the discriminator, skip it on
+    the device and are read back once at the end of the round, not once per update),
+    and ``train`` checkpoints the last good state first.
 
     Examples:
         >>> from tensordict import TensorDict
@@ -215,7 +217,7 @@ def update_round(
             sample = replay_buffer.sample()
         with timeit("agent_update"):
             try:
-                out = agent.update(sample)  # checks its losses before any step
+                out = agent.update(sample)  # never steps on a non-finite loss
             except FloatingPointError as err:
                 raise _NonFiniteStop(
                     f"{err} at env step {state.step} (update {state.updates})",
@@ -233,6 +235,24 @@ def update_round(
                         f"{err} at env step {state.step}",
                         "last good state before a non-finite discriminator loss",
                     ) from err
+    # non-finite losses skipped their steps on the device; read back once per round
+    try:
+        if (check := getattr(agent, "check_finite", None)) is not None:
+            check()
+    except FloatingPointError as err:
+        raise _NonFiniteStop(
+            f"{err}, in the updates up to env step {state.step} (update {state.updates})",
+            "last good state before non-finite losses",
+            " Lower the learning rates or check the rewards.",
+        ) from err
+    if learning is not None and (check := getattr(learning, "check_finite", None)) is not None:
+        try:
+            check()
+        except FloatingPointError as err:
+            raise _NonFiniteStop(
+                f"discriminator: {err}, in the steps up to env step {state.step}",
+                "last good state before a non-finite discriminator loss",
+            ) from err
     for key in LOSS_KEYS if out is not None else ():
         if key in out.keys():
             window.add(f"train/{key}", out[key])

@@ -40,8 +40,9 @@ class Agent(Protocol):
     def update(self, batch: TensorDictBase) -> TensorDictBase:
         """One optimisation step on a replay sample; returns the detached loss entries
         (the trainer logs ``loss``, ``loss_actor``, ``loss_qvalue``, ``alpha``, ``entropy``,
-        ``epsilon`` when present). Raises :class:`FloatingPointError` before stepping on a
-        non-finite loss."""
+        ``epsilon`` when present). Never steps on a non-finite loss: either raises
+        :class:`FloatingPointError` at once (:class:`DQNAgent`) or skips the step on the
+        device and reports it from ``check_finite()`` (:class:`SACAgent`)."""
         ...
 
     def set_env_steps(self, steps: int) -> None:

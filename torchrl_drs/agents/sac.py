@@ -14,6 +14,8 @@ from torchrl.modules.distributions import TanhNormal
 from torchrl.objectives import SoftUpdate, group_optimizers
 from torchrl.objectives.sac import SACLoss
 
+from torchrl_drs.objectives import NonFiniteSkip
+
 __all__ = ["SACAgent", "TanhLogStd"]
 
 
@@ -155,6 +157,7 @@ class SACAgent(nn.Module):
         critic_params = list(self.loss.qvalue_network_params.flatten_keys().values())
         actor_params = list(self.loss.actor_network_params.flatten_keys().values())
         # fused Adam: 1.09-1.23x per update on CPU (torch's default there is a per-parameter loop)
+        self._guard = NonFiniteSkip(("loss_actor", "loss_qvalue", "loss_alpha"))
         self.optimizer = group_optimizers(
             torch.optim.Adam(actor_params, lr=lr, fused=True),
             torch.optim.Adam(critic_params, lr=lr, fused=True),
@@ -167,20 +170,34 @@ class SACAgent(nn.Module):
         return self.actor
 
     def update(self, batch: TensorDictBase) -> TensorDict:
-        """One SAC update (critics, actor, entropy) and a target soft update; returns the loss entries."""
+        """One SAC update (critics, actor, entropy) and a target soft update; returns the loss entries.
+
+        An update whose losses are not all finite is skipped on the device, with no host
+        read; :meth:`check_finite` reports it.
+        """
         with torch.autocast(self._device_type, dtype=torch.bfloat16, enabled=self._autocast):
             out = self.loss(batch)
-        total = out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]
-        if not torch.isfinite(total):
-            bad = [
-                k for k in ("loss_actor", "loss_qvalue", "loss_alpha") if not torch.isfinite(out[k])
-            ]
-            raise FloatingPointError(f"SAC update: non-finite {bad}")
+        losses = [out[k] for k in self._guard.names]
+        total = losses[0] + losses[1] + losses[2]
+        # a non-finite loss skips the step on the device (fused Adam); check_finite() raises
+        self._guard.arm(self.optimizer, *losses)
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         self.optimizer.step()
         self.target_updater.step()
         return out.detach()
+
+    def check_finite(self) -> None:
+        """Raises :class:`FloatingPointError` if an update since the last call had a non-finite loss.
+
+        Such an update was skipped (networks, Adam state and targets' sources are those
+        of the last finite update). One device-to-host read, for the trainer to call
+        once per round instead of once per update.
+        """
+        try:
+            self._guard.check()
+        except FloatingPointError as err:
+            raise FloatingPointError(f"SAC update: {err}") from None
 
     def set_env_steps(self, steps: int) -> None:
         """SAC has no step-based schedule (kept for the trainer's agent interface)."""

@@ -1,0 +1,112 @@
+"""The agent's replay checkpoints hold the filled rows only, restore exactly, and read torchrl's."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data.replay_buffers.checkpointers import TensorStorageCheckpointer
+
+from torchrl_drs.replay import FilledRowsCheckpointer, filled_bytes
+
+CAPACITY = 50_000
+
+
+def _rb(checkpointer=None, capacity: int = CAPACITY) -> ReplayBuffer:
+    checkpointer = FilledRowsCheckpointer() if checkpointer is None else checkpointer
+    return ReplayBuffer(
+        storage=LazyTensorStorage(capacity), batch_size=32, checkpointer=checkpointer
+    )
+
+
+def _rows(n: int, start: int = 0) -> TensorDict:
+    x = torch.arange(start, start + n, dtype=torch.float32)
+    return TensorDict(
+        observation=x[:, None].expand(n, 6).clone(),
+        next=TensorDict(observation=x[:, None].expand(n, 6) + 1, batch_size=[n]),
+        action=torch.stack([x, -x], -1),
+        batch_size=[n],
+    )
+
+
+def _disk_bytes(path: Path) -> int:
+    return sum(f.stat().st_size for f in path.rglob("*") if f.is_file())
+
+
+def _same_draws(a: ReplayBuffer, b: ReplayBuffer) -> None:
+    torch.manual_seed(7)
+    sa = a.sample()
+    torch.manual_seed(7)
+    sb = b.sample()
+    assert (sa == sb).all()
+
+
+def test_a_partly_filled_buffer_writes_its_rows_only_and_restores_exactly(tmp_path):
+    rb = _rb()
+    rb.extend(_rows(300))
+    rb.dumps(tmp_path / "new")
+    full = _rb(TensorStorageCheckpointer())
+    full.extend(_rows(300))
+    full.dumps(tmp_path / "torchrl")
+    # torchrl's writes the whole preallocated capacity; ours 300 of 50k rows
+    assert _disk_bytes(tmp_path / "new") * 50 < _disk_bytes(tmp_path / "torchrl")
+    assert TensorDict.load_memmap(tmp_path / "new" / "storage").batch_size[0] == 300
+
+    back = _rb()
+    back.loads(tmp_path / "new")
+    assert len(back) == 300 and back.storage.max_size == CAPACITY
+    assert (back[:300] == rb[:300]).all()
+    _same_draws(rb, back)
+    # writing continues where it stopped
+    rb.extend(_rows(10, 300))
+    back.extend(_rows(10, 300))
+    assert len(back) == 310 and (back[:310] == rb[:310]).all()
+
+
+def test_a_wrapped_buffer_keeps_its_cursor_and_every_row(tmp_path):
+    rb = _rb(capacity=100)
+    rb.extend(_rows(130))  # wrapped: rows 100..129 overwrote 0..29
+    rb.dumps(tmp_path)
+    back = _rb(capacity=100)
+    back.loads(tmp_path)
+    assert len(back) == 100 and (back[:] == rb[:]).all()
+    rb.extend(_rows(5, 130))
+    back.extend(_rows(5, 130))  # the next write lands at the same place in both
+    assert (back[:] == rb[:]).all() and back[30]["action"][0].item() == 130.0
+
+
+def test_torchrls_full_size_checkpoint_is_read(tmp_path):
+    full = _rb(TensorStorageCheckpointer())
+    full.extend(_rows(300))
+    full.dumps(tmp_path)
+    back = _rb()
+    back.loads(tmp_path)
+    assert len(back) == 300 and (back[:300] == full[:300]).all()
+
+
+def test_an_empty_buffer_round_trips(tmp_path):
+    rb = _rb()
+    rb.dumps(tmp_path)
+    back = _rb()
+    back.loads(tmp_path)
+    assert len(back) == 0
+
+
+def test_a_checkpoint_larger_than_the_storage_is_refused_with_the_fix(tmp_path):
+    rb = _rb(capacity=100)
+    rb.extend(_rows(80))
+    rb.dumps(tmp_path)
+    with pytest.raises(ValueError, match=r"80 saved rows do not fit .* capacity 50.*buffer_size"):
+        _rb(capacity=50).loads(tmp_path)
+
+
+def test_filled_bytes_counts_the_rows_held():
+    s = LazyTensorStorage(1000)
+    assert filled_bytes(s) == 0
+    rb = ReplayBuffer(storage=s)
+    rb.extend(_rows(10))
+    per_row = 6 * 4 * 2 + 2 * 4
+    assert filled_bytes(s) == 10 * per_row

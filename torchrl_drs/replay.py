@@ -1,0 +1,104 @@
+"""Replay storage pieces torchrl does not have: a checkpointer that writes only the filled rows."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from tensordict import TensorDict, is_tensor_collection
+from torchrl.data.replay_buffers.checkpointers import TensorStorageCheckpointer
+
+__all__ = ["FilledRowsCheckpointer", "filled_bytes"]
+
+
+class FilledRowsCheckpointer(TensorStorageCheckpointer):
+    """torchrl's :class:`TensorStorageCheckpointer` that writes only the rows a storage holds.
+
+    torchrl's checkpointer memory-maps the whole storage, which a
+    :class:`~torchrl.data.LazyTensorStorage` allocates at its capacity on the first
+    write: a run whose replay capacity is its ``total_steps`` (the default, as in the
+    paper) writes every checkpoint at full size however little it has collected
+    (about 3 GB at the paper's 6M-step reuse budget, per checkpoint kept). This one
+    writes rows ``[0, len)``: a storage that has not wrapped holds exactly those, and
+    one that has wrapped holds all its rows; an empty storage is saved as empty. The files are torchrl's own layout
+    (a memory-mapped TensorDict plus ``storage_metadata.json``), so either
+    checkpointer reads the other's non-empty checkpoints; loading allocates the storage
+    at its capacity as usual and copies the saved rows in. Pytree (non-TensorDict)
+    storages and save/load hooks are left to torchrl's checkpointer.
+
+    Examples:
+        >>> import tempfile, torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage, ReplayBuffer
+        >>> def make():
+        ...     return ReplayBuffer(storage=LazyTensorStorage(1000),
+        ...                         checkpointer=FilledRowsCheckpointer())
+        >>> rb = make()
+        >>> _ = rb.extend(TensorDict(x=torch.arange(10.0), batch_size=[10]))
+        >>> d = tempfile.mkdtemp()
+        >>> rb.dumps(d)
+        >>> back = make()
+        >>> back.loads(d)
+        >>> TensorDict.load_memmap(d + "/storage").batch_size[0]  # rows on disk
+        10
+        >>> len(back), back.storage.max_size, back[:10]["x"].sum().item()
+        (10, 1000, 45.0)
+    """
+
+    def dumps(self, storage: Any, path: str | Path) -> None:
+        n = int(storage._len)
+        path = Path(path)
+        if not n:  # torchrl's refuses an uninitialised storage; an empty one loads as empty
+            path.mkdir(exist_ok=True)
+            return self._write_metadata(path, {}, is_pytree=False, length=0)
+        if self._save_hooks or not is_tensor_collection(storage._storage):
+            return super().dumps(storage, path)
+        path.mkdir(exist_ok=True)
+        # a view: memmap() writes its rows to disk without another in-memory copy
+        storage._storage[:n].memmap(path, copy_existing=True)
+        self._write_metadata(path, {}, is_pytree=False, length=n)
+
+    def loads(self, storage: Any, path: str | Path) -> None:
+        path = Path(path)
+        with open(path / "storage_metadata.json") as file:
+            meta = json.load(file)
+        n = int(meta["len"])
+        if self._load_hooks or not n or meta["is_pytree"]:
+            return super().loads(storage, path)
+        saved = TensorDict.load_memmap(path)
+        if saved.batch_size[0] < n:
+            raise ValueError(
+                f"replay checkpoint {path}: storage_metadata.json says len={n} but the "
+                f"saved storage has {saved.batch_size[0]} rows; the checkpoint is "
+                "incomplete. Resume from an earlier checkpoint (or start the run anew)."
+            )
+        if n > storage.max_size:
+            raise ValueError(
+                f"replay checkpoint {path}: {n} saved rows do not fit this storage's "
+                f"capacity {storage.max_size}. Resume with the capacity the run was "
+                "saved with (algo.replay.buffer_size)."
+            )
+        if not storage.initialized:
+            storage._init(saved[0])
+        # rows [0, n) of a torchrl full-size checkpoint are its filled rows too
+        storage._storage[:n].update_(saved[:n])
+        storage._len = n
+
+
+def filled_bytes(storage: Any) -> int:
+    """Bytes of the rows a :class:`~torchrl.data.TensorStorage` holds (what :class:`FilledRowsCheckpointer` writes).
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage
+        >>> s = LazyTensorStorage(100)
+        >>> s.set(range(5), TensorDict(x=torch.zeros(5, 2), batch_size=[5]))
+        >>> filled_bytes(s)
+        40
+    """
+    data = getattr(storage, "_storage", None)
+    if data is None or not hasattr(data, "bytes") or not len(storage):
+        return 0
+    return int(data[: len(storage)].bytes())
