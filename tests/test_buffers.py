@@ -204,3 +204,31 @@ def test_queued_rows_are_copies_of_the_callers_batch():
     td["next", "observation"].fill_(-5.0)  # a collector may reuse its output buffer
     buffers.extend(batch([0], [1], start=2))
     assert rows(buffers, 0) == [0, 1, 2]
+
+
+def test_a_full_top_buffer_says_when_successes_start_overwriting_the_demos(tmp_path):
+    buffers = StageBuffers(n_stages=1, capacity=10)
+    buffers.add_demos(TensorDict(next=TensorDict(observation=torch.ones(6, 2)), batch_size=[6]))
+
+    def success(n: int) -> TensorDict:  # one successful episode of n steps
+        return TensorDict(
+            next=TensorDict(
+                observation=torch.zeros(n, 2),
+                stage=torch.ones(n, 1, dtype=torch.long),
+                done=torch.arange(n).eq(n - 1).unsqueeze(-1),
+            ),
+            batch_size=[n],
+        )
+
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        buffers.extend(success(4))  # 10 rows: full, nothing overwritten yet
+    with pytest.warns(RuntimeWarning, match=r"B_1 is full \(capacity 10 rows\).*\(3 of 6 so far\)"):
+        buffers.extend(success(3))
+    # the counters survive a checkpoint: a resumed run knows where the demos were
+    again = StageBuffers(n_stages=1, capacity=10)
+    again.load_state_dict(buffers.state_dict())
+    with pytest.warns(RuntimeWarning, match=r"\(4 of 6 so far\)"):
+        again.extend(success(1))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from typing import Any
 
 import torch
@@ -107,6 +108,10 @@ class StageBuffers:
         self.done_key = done_key
         self._buffers = [self._make_buffer() for _ in range(n_stages + 1)]
         self._sizes = [0] * (n_stages + 1)  # rows per buffer, kept in step with every write
+        self._written = [0] * (n_stages + 1)  # rows ever written per buffer (ring overwrites)
+        self._demo_rows = 0  # demo rows added to B_K, and B_K's write count after them
+        self._demo_end = 0
+        self._warned_demos = False
         self._obs_dim: int | None = None
         self._n_envs: int | None = None
         self._episode_base: torch.Tensor | None = None  # [N] episodes started per env
@@ -162,6 +167,28 @@ class StageBuffers:
         obs = obs.to(self.device)
         self._buffers[j].extend(TensorDict(observation=obs, batch_size=obs.shape[:1]))
         self._sizes[j] = len(self._buffers[j])
+        self._written[j] += int(obs.shape[0])
+        if j == self.n_stages and self._demo_rows and not self._warned_demos:
+            self._warn_if_demos_overwritten()
+
+    def _warn_if_demos_overwritten(self) -> None:
+        # B_K is a ring: once more than `capacity` rows followed the first demo row, the
+        # oldest rows (the demos, added at the start of a run) are being overwritten
+        # (the demos took write positions demo_end - demo_rows .. demo_end - 1)
+        overwritten = self._written[self.n_stages] - self.capacity
+        lost = min(self._demo_rows, overwritten - (self._demo_end - self._demo_rows))
+        if lost <= 0:
+            return
+        self._warned_demos = True
+        warnings.warn(
+            f"StageBuffers: the top buffer B_{self.n_stages} is full (capacity "
+            f"{self.capacity} rows) and new successes now overwrite the demos' rows "
+            f"({lost} of {self._demo_rows} so far). The discriminator's success side then "
+            "rests on the agent's own successes only. To keep the demos, give the buffers "
+            "more rows (reward.disc.capacity) before the run starts.",
+            RuntimeWarning,
+            stacklevel=3,
+        )
 
     def _rows(self, j: int) -> torch.Tensor:
         """The observation column of ``B_j``'s storage, ``[capacity, obs_dim]`` (rows ``>= sizes[j]`` unwritten).
@@ -195,6 +222,8 @@ class StageBuffers:
             )
         obs = obs.reshape(-1, obs.shape[-1])
         self._put(self.n_stages, obs)
+        self._demo_rows += int(obs.shape[0])
+        self._demo_end = self._written[self.n_stages]  # rows written to B_K up to the last demo
         return int(obs.shape[0])
 
     def extend(self, td: TensorDictBase) -> torch.Tensor:
@@ -446,6 +475,9 @@ class StageBuffers:
             "episode_base": self._episode_base,
             "time": self._time,
             "pending": self._joined_pending(),
+            "written": list(self._written),
+            "demo_rows": self._demo_rows,
+            "demo_end": self._demo_end,
         }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
@@ -463,6 +495,12 @@ class StageBuffers:
                 buf.extend(TensorDict(observation=rows.to(self.device), batch_size=rows.shape[:1]))
                 buf._writer._cursor = cursor % self.capacity
         self._sizes = [len(b) for b in self._buffers]
+        # written/demo counters came with format 2 of this state (older: sizes, no demos known)
+        self._written = [int(w) for w in state.get("written", self._sizes)]
+        self._demo_rows, self._demo_end = (
+            int(state.get("demo_rows", 0)),
+            int(state.get("demo_end", 0)),
+        )
         self._n_envs = state["n_envs"]
         base = state["episode_base"]
         # a CPU-side counter, whatever map_location the checkpoint was restored with
