@@ -128,6 +128,21 @@ class StageBuffers:
         )
 
     # ------------------------------------------------------------------ sizes
+    def held_bytes(self) -> int:
+        """Bytes of the rows the buffers hold (what :meth:`state_dict` saves of them).
+
+        Examples:
+            >>> import torch
+            >>> from tensordict import TensorDict
+            >>> b = StageBuffers(n_stages=1)
+            >>> _ = b.add_demos(TensorDict(next=TensorDict(observation=torch.ones(3, 2)), batch_size=[3]))
+            >>> b.held_bytes()
+            24
+        """
+        from torchrl_drs.replay import filled_bytes
+
+        return sum(filled_bytes(b.storage) for b in self._buffers)
+
     @property
     def sizes(self) -> list[int]:
         """Rows in ``B_0 .. B_K``."""

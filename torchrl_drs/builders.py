@@ -633,7 +633,12 @@ def restore_or_load_demos(
         return True
     if learning is not None and cfg.get("demos"):
         n = learning.buffers.add_demos(load_demos(cfg, observation_dim(env)))
-        print(f"[drs] {n} demo states -> stage buffer B_{learning.discriminator.n_stages}")
+        where = (
+            "the GAIL discriminator's positives"
+            if cfg.reward.formulation == "gail_stages"
+            else f"stage buffer B_{learning.discriminator.n_stages}"
+        )
+        print(f"[drs] {n} demo states -> {where}")
     return False
 
 

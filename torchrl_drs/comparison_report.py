@@ -259,7 +259,8 @@ def plot_curves(curves: Mapping[str, Sequence[Curve]], path: str | Path, title: 
     ax.set_xlabel("env steps")
     ax.set_ylabel("greedy success rate")
     ax.set_ylim(-0.02, 1.02)
-    ax.set_title(f"{title} (mean +- std, {len(next(iter(curves.values())))} seeds)", fontsize=9)
+    n = len(next(iter(curves.values())))
+    ax.set_title(f"{title} (mean +- std, {n} seed{'s' if n != 1 else ''})", fontsize=9)
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -413,7 +414,7 @@ def write_report(
             "",
         ]
     lines += [
-        f"Measured at commit {git_commit()}; {len(seeds)} seeds ({', '.join(map(str, seeds))}); "
+        f"Measured at commit {git_commit()}; {len(seeds)} seed{'s' if len(seeds) != 1 else ''} ({', '.join(map(str, seeds))}); "
         f"agent `algo={first['agent']}` for every reward; learning {first['learn']['steps']} env "
         f"steps on `{first['tasks']['train']}` with {first['demos'].get('count') or 0} "
         f"scripted demos; reuse {first['reuse']['steps']} env steps per variant with a fresh "

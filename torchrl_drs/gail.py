@@ -325,6 +325,17 @@ class AgentDemoBuffers:
             storage=LazyTensorStorage(capacity, device=self.device), sampler=RandomSampler()
         )
 
+    def held_bytes(self) -> int:
+        """Bytes of the rows both pools hold (what :meth:`state_dict` saves of them).
+
+        Examples:
+            >>> AgentDemoBuffers(capacity=10).held_bytes()
+            0
+        """
+        from torchrl_drs.replay import filled_bytes
+
+        return filled_bytes(self._demo.storage) + filled_bytes(self._agent.storage)
+
     @property
     def sizes(self) -> list[int]:
         """Rows held: ``[demo, agent]``."""

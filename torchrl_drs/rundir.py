@@ -106,7 +106,7 @@ def tensor_bytes(components: dict[str, Any]) -> int:
 
     Counts a replay buffer's storage as torchrl writes it: the filled rows with
     :class:`~torchrl_drs.replay.FilledRowsCheckpointer` (the agent's buffer), the whole
-    allocated storage otherwise; the filled rows of a component's ``_buffers``
+    allocated storage otherwise; a component's ``held_bytes()``
     (:class:`~torchrl_drs.buffers.StageBuffers`, whose state dict holds filled rows);
     and the tensors of modules' and optimizers' state dicts.
 
@@ -119,9 +119,9 @@ def tensor_bytes(components: dict[str, Any]) -> int:
 
     from torchrl_drs.replay import FilledRowsCheckpointer, filled_bytes
 
-    def storage_bytes(rb: Any, filled: bool = False) -> int:
+    def storage_bytes(rb: Any) -> int:
         storage = getattr(rb, "storage", None)
-        if filled or isinstance(getattr(storage, "checkpointer", None), FilledRowsCheckpointer):
+        if isinstance(getattr(storage, "checkpointer", None), FilledRowsCheckpointer):
             return filled_bytes(storage)
         data = getattr(storage, "_storage", None)
         return int(data.bytes()) if data is not None and hasattr(data, "bytes") else 0
@@ -129,9 +129,8 @@ def tensor_bytes(components: dict[str, Any]) -> int:
     total = 0
     for value in components.values():
         total += storage_bytes(value)
-        buffers = getattr(value, "_buffers", None)  # StageBuffers: a list of ReplayBuffers
-        if isinstance(buffers, list):  # (an nn.Module's _buffers is a dict of tensors)
-            total += sum(storage_bytes(b, filled=True) for b in buffers)
+        if callable(held := getattr(value, "held_bytes", None)):  # StageBuffers
+            total += int(held())
         if isinstance(value, (torch.nn.Module, torch.optim.Optimizer)):
             stack: list[Any] = [value.state_dict()]
             while stack:
