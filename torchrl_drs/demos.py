@@ -535,7 +535,7 @@ def record_scripted_demos(
     if verbose:
         print(
             f"wrote {out} (+ .json): {done} demos in {attempts} attempts "
-            f"({stats['success_rate']:.0%} scripted success), {seconds:.1f} s, "
+            f"({stats['success_rate']:.0%} of attempts succeeded), {seconds:.1f} s, "
             f"{stats['steps_per_demo']:.0f} steps per demo"
         )
     return stats
