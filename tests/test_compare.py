@@ -176,3 +176,33 @@ def test_short_learning_run_discriminator_accuracy_rises(tmp_path):
         ]
     assert len(acc) >= 4, acc
     assert sum(acc[-2:]) / 2 > acc[0] + 0.1, acc  # the top head learns demos vs the agent's states
+
+
+def test_halfcheetah_experiment_reports_the_human_return_beside_success(tmp_path):
+    """experiment=halfcheetah (G.2) composes and runs; success and the env's own return are reported."""
+    tiny = [
+        "algo.agent.gamma=0.99",
+        "algo.agent.hidden=16",
+        "algo.collector.num_envs=4",
+        "algo.collector.train_every=32",
+        "algo.collector.learning_starts=64",
+        "task.env.max_steps=40",
+    ]
+    drs_compare(
+        *("experiment=halfcheetah", "rewards=dense,sparse", "seed=0", "reuse.steps=640"),
+        *("eval.every=320", "eval.episodes=2", "log_every=320", "hydra.launcher.n_jobs=1"),
+        "overrides=[" + ",".join(f'"{o}"' for o in tiny) + "]",
+        f"hydra.sweep.dir={tmp_path}",
+    )
+    results = (tmp_path / "results.md").read_text()
+    assert "## Reuse on the test variant (`halfcheetah_test`)" in results
+    assert "Final env return (the env's own reward" in results
+    rows = json.loads((tmp_path / "rows.json").read_text())["variants"]["test"]
+    # under reward=dense the env's return is the reward the agent was trained on
+    dense = [
+        r for r in csv.DictReader((tmp_path / "dense-seed0" / "reuse-test" / "metrics.csv").open())
+    ]
+    last = [r for r in dense if r.get("eval/env_return")][-1]
+    assert float(last["eval/env_return"]) == pytest.approx(float(last["eval/return"]))
+    assert rows["dense"]["env_return"] == [pytest.approx(float(last["eval/env_return"]))]
+    assert len(rows["sparse"]["env_return"]) == 1

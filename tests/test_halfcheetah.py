@@ -230,6 +230,26 @@ def test_task_configs_build_the_family_env() -> None:
         assert td["next", "stage"].tolist() == [[0], [0]]
 
 
+def test_evaluation_reports_the_human_return_whatever_reward_trains_the_agent() -> None:
+    """eval/env_return is the env's own return; under reward=dense it equals eval/return."""
+    from torchrl.data import Bounded
+
+    from torchrl_drs.agents import SACAgent
+    from torchrl_drs.metrics import evaluate
+
+    torch.manual_seed(0)
+    policy = SACAgent(OBS_DIM, Bounded(-1.0, 1.0, shape=(6,)), hidden=8, depth=1).policy
+    out = {}
+    for reward in ("dense", "sparse"):
+        cfg = _compose("halfcheetah_test", f"reward={reward}", "task.env.max_steps=30")
+        out[reward] = evaluate(make_env(cfg, num_envs=2, seed=3), policy, 4, 30, ["success"])
+    assert out["dense"]["eval/env_return"] == pytest.approx(out["dense"]["eval/return"], abs=1e-3)
+    assert out["dense"]["eval/return"] != 0.0
+    # same episodes (same seeds, deterministic policy) under the sparse reward
+    assert out["sparse"]["eval/env_return"] == pytest.approx(out["dense"]["eval/env_return"])
+    assert out["sparse"]["eval/return"] == 0.0
+
+
 TINY = [
     "algo=sac_cpu",
     "algo.agent.hidden=16",
@@ -296,6 +316,8 @@ def test_the_human_reward_policy_gives_demos_for_drs_learning_then_reuse(tmp_pat
         reuse_dir,
     )
     assert final["step"] == 320.0 and "eval/success_rate" in final
+    # the human return is logged beside the learned reward's, in training and evaluation
+    assert "eval/env_return" in final and "train/env_return" in final
     sampled = [
         r["train/sampled_reward"] for r in csv.DictReader((reuse_dir / "metrics.csv").open())
     ]

@@ -113,13 +113,13 @@ def read_jobs(sweep_dir: str | Path) -> list[dict[str, Any]]:
 
 
 # --------------------------------------------------------------------- numbers
-def _ms(values: Sequence[float]) -> str:
+def _ms(values: Sequence[float], digits: int = 2) -> str:
     if any(math.isnan(v) for v in values):
         return "n/a"  # e.g. the stage reach of a one-stage run (its env has no indicators)
     n = len(values)
     mean = sum(values) / n
     std = math.sqrt(sum((v - mean) ** 2 for v in values) / n)
-    return f"{mean:.2f} +- {std:.2f}"
+    return f"{mean:.{digits}f} +- {std:.{digits}f}"
 
 
 def _last(curve: Curve) -> float:
@@ -466,6 +466,19 @@ def write_report(
             lines += effect_lines(
                 progress, seeds, mine, "final stage progress (mean reach of the K stages)", margin
             )
+        # the env's own return where it reports one (HalfCheetah: the human reward)
+        env_return = {
+            r: [_last(read_eval(d, "eval/env_return")) for d in ds] for r, ds in dirs.items()
+        }
+        has_env_return = all(not math.isnan(v) for vs in env_return.values() for v in vs)
+        if has_env_return:
+            lines += [
+                "",
+                "Final env return (the env's own reward, whatever reward trained the agent):",
+                "",
+            ]
+            for r, vs in env_return.items():
+                lines.append(f"- {r}: {_ms(vs, 1)} ({', '.join(f'{v:.1f}' for v in vs)})")
         lines += ["", "Greedy success against env steps:", ""]
         lines += curve_table(curves)
         png = plot_curves(curves, sweep_dir / f"curves_{variant}.png", f"{family}, reuse on {task}")
@@ -478,6 +491,7 @@ def write_report(
                 "steps": curves[r][0][0],
                 "curves": [c[1] for c in curves[r]],
                 "reach": reach[r],
+                **({"env_return": env_return[r]} if has_env_return else {}),
                 "fingerprint": [fingerprint(d) for d in dirs[r]],
             }
             for r in names

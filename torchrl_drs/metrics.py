@@ -169,6 +169,8 @@ class LoggingWindow:
         metrics.update(reach_metrics("train", highest, self.names))
         if returns.numel():
             metrics["train/return"] = returns.mean().item()
+        if (env_returns := self.episodes.pop_env_returns()).numel():
+            metrics["train/env_return"] = env_returns.mean().item()
         return metrics
 
 
@@ -192,12 +194,16 @@ class EpisodeTracker:
         self._ret = torch.zeros(num_envs)
         self._done_max: list[torch.Tensor] = []
         self._done_ret: list[torch.Tensor] = []
+        self._done_env_ret: list[torch.Tensor] = []  # the env's own episode_return, if any
 
     def update(self, batch: TensorDictBase) -> None:
         """Adds a collector batch ``[N, T]``: per-env running maxima and returns, episodes that ended."""
         stage = batch["next", "stage"].squeeze(-1).long().cpu()
         done = batch["next", "done"].squeeze(-1).cpu()
         rew = batch["next", "reward"].squeeze(-1).float().cpu()
+        env_ret = batch.get(("next", "episode_return"), None)  # e.g. HalfCheetah's human return
+        if env_ret is not None:
+            env_ret = env_ret.reshape(stage.shape).float().cpu()
         for t in range(stage.shape[1]):  # a loop over the (few) time steps, batched over envs
             self._max = torch.maximum(self._max, stage[:, t])
             self._ret = self._ret + rew[:, t]
@@ -205,6 +211,8 @@ class EpisodeTracker:
             if d.any():
                 self._done_max.append(self._max[d].clone())
                 self._done_ret.append(self._ret[d].clone())
+                if env_ret is not None:
+                    self._done_env_ret.append(env_ret[:, t][d])
                 self._max = torch.where(d, 0, self._max)
                 self._ret = torch.where(d, 0.0, self._ret)
 
@@ -214,6 +222,12 @@ class EpisodeTracker:
         r = torch.cat(self._done_ret) if self._done_ret else torch.zeros(0)
         self._done_max, self._done_ret = [], []
         return m, r
+
+    def pop_env_returns(self) -> torch.Tensor:
+        """The env's own returns (its ``episode_return`` output) of the episodes finished since the last call; empty for envs without one."""
+        out = torch.cat(self._done_env_ret) if self._done_env_ret else torch.zeros(0)
+        self._done_env_ret = []
+        return out
 
 
 def reach_metrics(prefix: str, highest: torch.Tensor, names: list[str]) -> dict[str, float]:
@@ -239,8 +253,10 @@ def evaluate(
 ) -> dict[str, float]:
     """Deterministic evaluation: ``episodes`` first episodes over the env's batch.
 
-    Returns ``eval/success_rate``, ``eval/reach_<stage>`` and ``eval/return`` (the
-    env's own reward) averaged over the episodes, and ``eval/models``: how many
+    Returns ``eval/success_rate``, ``eval/reach_<stage>`` and ``eval/return`` (of the
+    reward the agent is trained on) averaged over the episodes; ``eval/env_return``
+    for an env that reports its own running return as ``episode_return`` (HalfCheetah:
+    the human reward, whatever reward trains the agent); and ``eval/models``: how many
     distinct models (objects, faucets, cabinets) those episodes ran on, for envs that
     report them (:attr:`~torchrl_drs.envs.ManiSkillEnv.model_ids`), so an evaluation
     number says what it rests on. An env with a model set that does not reconfigure
@@ -253,7 +269,7 @@ def evaluate(
         {'eval/episodes': 4.0, 'eval/success_rate': 0.25, 'eval/return': 0.25}
     """
     n_envs = env.batch_size[0] if env.batch_size else 1
-    highest, returns, models = [], [], set()
+    highest, returns, env_returns, models = [], [], [], set()
     base = getattr(env, "base_env", env)
     # an env with a model set that never reconfigures on its own (a GPU env) would run
     # every round, and every evaluation, on the same n_envs models: new ones each round
@@ -278,9 +294,15 @@ def evaluate(
             stage = roll["next", "stage"].squeeze(-1)
             highest.append(torch.where(first, stage, 0).amax(-1).cpu())
             returns.append((roll["next", "reward"].squeeze(-1) * first).sum(-1).cpu())
+            if ("next", "episode_return") in roll.keys(True):  # the env's own running return
+                last = (first.long().sum(-1, keepdim=True) - 1).clamp_min(0)  # first episode's end
+                env_ret = roll["next", "episode_return"].reshape(first.shape).float()
+                env_returns.append(env_ret.gather(-1, last).squeeze(-1).cpu())
     h = torch.cat(highest)[:episodes]
     out = reach_metrics("eval", h, names)
     out["eval/return"] = torch.cat(returns)[:episodes].mean().item()
+    if env_returns:
+        out["eval/env_return"] = torch.cat(env_returns)[:episodes].mean().item()
     if models:
         out["eval/models"] = float(len(models))
     return out
