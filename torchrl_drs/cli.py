@@ -86,6 +86,9 @@ def compare() -> Any:
     modes |= {"-r", "--run", "-sc", "--shell-completion"}
     if not modes.intersection(sys.argv[1:]):
         sys.argv.insert(1, "--multirun")
+    from torchrl_drs.comparison import forward_stop_signal
+
+    forward_stop_signal()  # a kill of this process stops the local jobs too
     return _compare_app()
 
 

@@ -43,6 +43,7 @@ __all__ = [
     "LEARN_DIR",
     "RunStopped",
     "compose_phase",
+    "forward_stop_signal",
     "phase_overrides",
     "reuse_dir",
     "run_comparison_job",
@@ -139,6 +140,62 @@ def _has_checkpoint(run_dir: Path) -> bool:
     return ckpt.is_dir() and any(ckpt.iterdir())
 
 
+#: Set once a stop signal ended a run (or reached the sweep's process): this process
+#: starts no further job (Hydra's launchers go on to the next job after a failed one).
+_STOP = {"requested": False}
+
+
+def _child_pids(pid: int) -> list[int]:
+    """The direct children of ``pid``, read from ``/proc`` (Linux; elsewhere none)."""
+    children = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:  # "pid (comm) state ppid ...": comm may hold spaces and parentheses
+            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
+        except (OSError, IndexError, ValueError):
+            continue  # a process that ended meanwhile
+        if ppid == pid:
+            children.append(int(stat.parent.name))
+    return children
+
+
+def forward_stop_signal() -> None:
+    """Makes a SIGTERM to the sweep's own process reach the jobs running beside it.
+
+    With a local launcher (joblib's loky workers, submitit_local) the jobs run in child
+    processes that a ``kill <pid>`` of ``drs-compare`` does not reach: the parent died
+    and the orphaned workers went on to start the queued jobs. With this handler the
+    parent passes the signal on to its children and waits: each running job's trainer
+    checkpoints and stops, the job raises :class:`RunStopped`, and the launcher ends
+    the sweep without starting the rest. Rerunning the command with the same
+    ``hydra.sweep.dir`` continues it.
+
+    Examples:
+        >>> import signal
+        >>> previous = signal.getsignal(signal.SIGTERM)
+        >>> forward_stop_signal()
+        >>> signal.getsignal(signal.SIGTERM).__name__
+        'forward'
+        >>> _ = signal.signal(signal.SIGTERM, previous)
+    """
+    import os
+
+    def forward(signum: int, _frame: Any) -> None:
+        _STOP["requested"] = True
+        pids = _child_pids(os.getpid())
+        print(
+            f"[drs-compare] {signal.Signals(signum).name}: passed on to {len(pids)} job "
+            "processes; the running jobs checkpoint and stop, the queued ones do not start",
+            flush=True,
+        )
+        for pid in pids:
+            try:
+                os.kill(pid, signum)
+            except ProcessLookupError:
+                pass
+
+    signal.signal(signal.SIGTERM, forward)
+
+
 def _hand_stop_to_submitit() -> None:
     """Under submitit, calls its timeout / preemption handler: it requeues the job and exits."""
     try:
@@ -197,6 +254,7 @@ def run_phase(
     final = train(cfg, run_dir)
     if final["step"] < cfg.total_steps:
         _hand_stop_to_submitit()
+        _STOP["requested"] = True  # the queued jobs of this process must not start
         raise RunStopped(
             f"{run_dir}: stopped by a signal at step {final['step']:.0f} of {cfg.total_steps} "
             "(checkpointed). Run the same drs-compare command with "
@@ -272,6 +330,12 @@ def run_comparison_job(cfg: DictConfig, job_dir: str | Path | None = None) -> di
     """
     from torchrl_drs.builders import learns_reward
 
+    if _STOP["requested"]:
+        raise RunStopped(
+            f"not started ({cfg.rewards}, seed {cfg.seed}): a stop signal stopped this "
+            "sweep. Run the same drs-compare command with hydra.sweep.dir=<this sweep's "
+            "folder> to continue it."
+        )
     if job_dir is None:
         from hydra.core.hydra_config import HydraConfig
 
