@@ -413,11 +413,21 @@ def write_report(
             f"    {command}",
             "",
         ]
+    demos = first["demos"]
+    if demos.get("path"):
+        demo_text = f"the demos of `{demos['path']}`"
+    else:
+        demo_text = f"{demos.get('count') or 0} scripted demos"
+    learning = (
+        f"learning {first['learn']['steps']} env steps on `{first['tasks']['train']}` with "
+        f"{demo_text}; "
+        if learned
+        else ""
+    )
     lines += [
-        f"Measured at commit {git_commit()}; {len(seeds)} seed{'s' if len(seeds) != 1 else ''} ({', '.join(map(str, seeds))}); "
-        f"agent `algo={first['agent']}` for every reward; learning {first['learn']['steps']} env "
-        f"steps on `{first['tasks']['train']}` with {first['demos'].get('count') or 0} "
-        f"scripted demos; reuse {first['reuse']['steps']} env steps per variant with a fresh "
+        f"Measured at commit {git_commit()}; {len(seeds)} seed{'s' if len(seeds) != 1 else ''} "
+        f"({', '.join(map(str, seeds))}); agent `algo={first['agent']}` for every reward; "
+        f"{learning}reuse {first['reuse']['steps']} env steps per variant with a fresh "
         f"agent; greedy evaluation on {first['eval']['episodes']} episodes every "
         f"{first['eval']['every']} env steps.",
         "",
