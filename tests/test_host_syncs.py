@@ -15,27 +15,12 @@ import traceback
 import pytest
 import torch
 from hydra import compose, initialize_config_module
+from tiny_point import TINY
 from torch.utils._python_dispatch import TorchDispatchMode
 
 import torchrl_drs.reward
 import torchrl_drs.trainer as trainer_module
 from torchrl_drs.envs.toy.point_pick_place import make_demos
-
-TINY = [
-    "task=point_pick_place_train",
-    "algo=sac_cpu",
-    "algo.collector.num_envs=16",
-    "algo.collector.train_every=64",
-    "algo.collector.learning_starts=256",
-    "algo.replay.batch_size=64",
-    "reward.disc.batch_size=64",
-    "reward.disc.min_episodes=1",
-    "log_every=512",
-    "eval.episodes=0",
-    "progress=false",
-    "task.env.max_steps=20",
-    "total_steps=3072",
-]
 
 
 class _HostReads(TorchDispatchMode):
@@ -74,7 +59,8 @@ def test_an_update_round_reads_nothing_back_from_the_device(tmp_path, monkeypatc
     demos = tmp_path / "demos.pt"
     torch.save(make_demos(20, variant="train", seed=0).to_dict(), demos)
     with initialize_config_module("torchrl_drs.conf", version_base=None):
-        cfg = compose("learn", overrides=[*TINY, f"reward={reward}", f"demos={demos}"])
+        overrides = [*TINY, "total_steps=3072", f"reward={reward}", f"demos={demos}"]
+        cfg = compose("learn", overrides=overrides)
     trainer_module.train(cfg, tmp_path / "run")
     reads = counted["reads"]
     ours = {where: n for where, n in reads.items() if "torchrl_drs" in where}

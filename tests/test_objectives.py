@@ -175,11 +175,8 @@ def test_a_late_head_gets_adam_steps_of_its_own():
     assert disc.trained.tolist() == [True, True]
 
 
-def test_the_loss_changes_no_state_and_a_non_finite_step_marks_nothing():
-    from torchrl_drs.buffers import StageBuffers
-    from torchrl_drs.trainer import discriminator_step
-
-    disc = StageDiscriminator(2, 1)
+def _buffers_with_a_nan_episode() -> StageBuffers:
+    """One head's buffers: 4 demo rows on the success side, a failed episode of NaN states."""
     buffers = StageBuffers(1)
     buffers.add_demos(TensorDict(next=TensorDict(observation=torch.ones(4, 2)), batch_size=[4]))
     episode = TensorDict(
@@ -191,6 +188,13 @@ def test_the_loss_changes_no_state_and_a_non_finite_step_marks_nothing():
         batch_size=[4],
     )
     buffers.extend(episode)
+    return buffers
+
+
+def test_the_loss_changes_no_state_and_a_non_finite_step_marks_nothing():
+    from torchrl_drs.trainer import discriminator_step
+
+    disc, buffers = StageDiscriminator(2, 1), _buffers_with_a_nan_episode()
     opt = torch.optim.Adam(disc.parameters())
     with pytest.raises(FloatingPointError):
         discriminator_step(DiscriminatorLoss(disc), opt, buffers, 8)
@@ -233,18 +237,7 @@ def test_a_guarded_non_finite_step_is_skipped_on_the_device_and_reported_once():
     """With a fused Adam and a NonFiniteSkip guard nothing is read back per step."""
     from torchrl_drs.objectives import NonFiniteSkip, discriminator_step
 
-    disc = StageDiscriminator(2, 1)
-    buffers = StageBuffers(1)
-    buffers.add_demos(TensorDict(next=TensorDict(observation=torch.ones(4, 2)), batch_size=[4]))
-    episode = TensorDict(
-        next=TensorDict(
-            observation=torch.full((4, 2), float("nan")),
-            stage=torch.zeros(4, 1, dtype=torch.long),
-            done=torch.arange(4).eq(3).unsqueeze(-1),
-        ),
-        batch_size=[4],
-    )
-    buffers.extend(episode)
+    disc, buffers = StageDiscriminator(2, 1), _buffers_with_a_nan_episode()
     before = {k: v.clone() for k, v in disc.state_dict().items()}
     opt = torch.optim.Adam(disc.parameters(), fused=True)
     guard = NonFiniteSkip(("loss_discriminator",))

@@ -225,7 +225,28 @@ def test_multirun_sweep_over_baseline_rewards(tmp_path):
             assert all(x >= 0 for x in sampled)
 
 
-def test_non_finite_loss_stops_after_checkpoint(tmp_path):
+@pytest.mark.parametrize(
+    ("agent", "message"),
+    [
+        # DQN checks each update at once
+        (
+            ["task=navigation_test", "algo=dqn", "algo.collector.learning_starts=64"],
+            r"non-finite loss at env step \d+",
+        ),
+        # SAC skips a non-finite update on the device; the trainer reads the flags per round
+        (
+            [
+                "task=point_pick_place_test",
+                "algo=sac_cpu",
+                "algo.collector.num_envs=16",
+                "algo.collector.learning_starts=256",
+            ],
+            r"SAC update: non-finite \[.*skipped.*in the updates up to env step \d+",
+        ),
+    ],
+    ids=["dqn", "sac"],
+)
+def test_non_finite_loss_stops_after_checkpoint(tmp_path, agent, message):
     """An absurd learning rate makes the TD loss overflow: the run stops with the step, after a checkpoint."""
     from torchrl_drs.trainer import NonFiniteError, train
 
@@ -233,50 +254,21 @@ def test_non_finite_loss_stops_after_checkpoint(tmp_path):
         cfg = compose(
             "reuse",
             overrides=[
-                "task=navigation_test",
-                "algo=dqn",
+                *agent,
                 "reward=sparse",
                 "algo.agent.lr=1e30",
-                "algo.collector.learning_starts=64",
                 "total_steps=4000",
                 "eval.episodes=0",
                 "progress=false",
                 "checkpoint.every=100000",
             ],
         )
-    with pytest.raises(NonFiniteError, match=r"non-finite loss at env step \d+") as err:
+    with pytest.raises(NonFiniteError, match=message) as err:
         train(cfg, tmp_path)
     assert "checkpointed" in str(err.value)
     saved = [
         p.name for p in (tmp_path / "checkpoints").iterdir() if p.name.startswith("checkpoint-")
     ]
-    assert len(saved) == 1
-
-
-def test_a_non_finite_sac_update_stops_the_run_within_its_round_after_a_checkpoint(tmp_path):
-    """SAC skips a non-finite update on the device and the trainer reads the flags per round."""
-    from torchrl_drs.trainer import NonFiniteError, train
-
-    with initialize_config_module("torchrl_drs.conf", version_base=None):
-        cfg = compose(
-            "reuse",
-            overrides=[
-                "task=point_pick_place_test",
-                "algo=sac_cpu",
-                "reward=sparse",
-                "algo.agent.lr=1e30",
-                "algo.collector.num_envs=16",
-                "algo.collector.learning_starts=256",
-                "total_steps=4000",
-                "eval.episodes=0",
-                "progress=false",
-                "checkpoint.every=100000",
-            ],
-        )
-    with pytest.raises(NonFiniteError, match=r"SAC update: non-finite \[.*skipped") as err:
-        train(cfg, tmp_path)
-    assert "in the updates up to env step" in str(err.value) and "checkpointed" in str(err.value)
-    saved = [p for p in (tmp_path / "checkpoints").iterdir() if p.name.startswith("checkpoint-")]
     assert len(saved) == 1
 
 

@@ -12,26 +12,12 @@ from pathlib import Path
 import pytest
 import torch
 from hydra import compose, initialize_config_module
+from tiny_point import TINY
 
 from torchrl_drs import load_reward, save_reward
 from torchrl_drs.config import ConfigError
 from torchrl_drs.rundir import MANIFEST, RunDirLockedError
 from torchrl_drs.trainer import train
-
-TINY = [
-    "task=point_pick_place_train",
-    "algo=sac_cpu",
-    "algo.collector.num_envs=16",
-    "algo.collector.train_every=64",
-    "algo.collector.learning_starts=256",
-    "algo.replay.batch_size=64",
-    "reward.disc.batch_size=64",
-    "reward.disc.min_episodes=1",
-    "log_every=512",
-    "eval.episodes=0",
-    "progress=false",
-    "task.env.max_steps=20",
-]
 
 
 def _cfg(phase: str, *overrides: str):
