@@ -208,8 +208,16 @@ def test_halfcheetah_experiment_reports_the_human_return_beside_success(tmp_path
     assert len(rows["sparse"]["env_return"]) == 1
 
 
-def test_sigterm_to_a_local_sweep_stops_its_running_jobs_and_starts_no_queued_one(tmp_path):
-    """kill <drs-compare pid>: the loky workers' jobs checkpoint and stop; the third job never runs."""
+@pytest.mark.parametrize(
+    ("rewards", "n_jobs"),
+    [("sparse,semi_sparse,stage_offset", 2), ("sparse,semi_sparse", 3)],
+    ids=["a-queued-job", "an-idle-worker"],
+)
+def test_sigterm_to_a_local_sweep_stops_its_running_jobs_and_starts_no_queued_one(
+    tmp_path, rewards, n_jobs
+):
+    """kill <drs-compare pid>: the running jobs checkpoint and stop, a queued job never runs,
+    and an idle worker is not signalled (loky would answer its death by killing the pool)."""
     import os
     import signal
     import time
@@ -217,9 +225,9 @@ def test_sigterm_to_a_local_sweep_stops_its_running_jobs_and_starts_no_queued_on
     proc = subprocess.Popen(
         [
             *COMPARE,
-            *("experiment=point_pick_place", "rewards=sparse,semi_sparse,stage_offset", "seed=0"),
+            *("experiment=point_pick_place", f"rewards={rewards}", "seed=0"),
             *("reuse.steps=400000", "eval.every=100000", "eval.episodes=8", "log_every=4096"),
-            *("checkpoints=100", "hydra.launcher.n_jobs=2", f"hydra.sweep.dir={tmp_path}"),
+            *("checkpoints=100", f"hydra.launcher.n_jobs={n_jobs}", f"hydra.sweep.dir={tmp_path}"),
         ],
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -233,18 +241,13 @@ def test_sigterm_to_a_local_sweep_stops_its_running_jobs_and_starts_no_queued_on
     while not all(d.is_dir() and any(d.glob("checkpoint-*")) for d in running):
         assert proc.poll() is None and time.monotonic() < deadline, "the jobs did not start"
         time.sleep(1)
-    workers = [
-        int(p.parent.name)
-        for p in Path("/proc").glob("[0-9]*/stat")
-        if p.exists() and f" {proc.pid} " in p.read_text().rsplit(")", 1)[-1][:32]
-    ]
     os.kill(proc.pid, signal.SIGTERM)
     out, _ = proc.communicate(timeout=120)
     assert proc.returncode != 0
-    assert "SIGTERM: passed on to" in out and out.count("stopped by SIGTERM") == 2, out[-3000:]
-    time.sleep(5)  # an orphaned worker would go on to the queued job now
-    assert not any(Path(f"/proc/{pid}").exists() for pid in workers), "job processes outlived it"
-    queued = tmp_path / "stage_offset-seed0"
-    assert not (queued / "reuse-test").exists()
+    assert "SIGTERM: passed on to the 2 running jobs" in out, out[-3000:]
+    assert out.count("stopped by SIGTERM") == 2 and "TerminatedWorkerError" not in out, out[-3000:]
+    time.sleep(5)  # an orphaned worker would go on to a queued job now
+    assert not (tmp_path / "stage_offset-seed0" / "reuse-test").exists()
+    assert not list(tmp_path.glob("*/reuse-test/done.json"))  # nothing ran to its end
     for d in running:  # each stopped run left a checkpoint to continue from
         assert any(d.glob("checkpoint-*"))

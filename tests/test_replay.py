@@ -110,3 +110,25 @@ def test_filled_bytes_counts_the_rows_held():
     rb.extend(_rows(10))
     per_row = 6 * 4 * 2 + 2 * 4
     assert filled_bytes(s) == 10 * per_row
+
+
+def test_a_wrapped_buffer_is_refused_at_another_capacity(tmp_path):
+    rb = _rb(capacity=10)
+    rb.extend(_rows(13))  # wrapped: the cursor is at row 3 of 10
+    rb.dumps(tmp_path)
+    with pytest.raises(ValueError, match=r"had wrapped at its capacity 10 .* capacity 20"):
+        _rb(capacity=20).loads(tmp_path)
+    back = _rb(capacity=10)
+    back.loads(tmp_path)
+    assert (back[:] == rb[:]).all()
+
+
+def test_multi_dimensional_storages_are_left_to_torchrl(tmp_path):
+    rb = ReplayBuffer(storage=LazyTensorStorage(100, ndim=2), checkpointer=FilledRowsCheckpointer())
+    rb.extend(TensorDict(x=torch.arange(28.0).reshape(14, 2), batch_size=[14, 2]))
+    rb.dumps(tmp_path)
+    back = ReplayBuffer(
+        storage=LazyTensorStorage(100, ndim=2), checkpointer=FilledRowsCheckpointer()
+    )
+    back.loads(tmp_path)
+    assert len(back) == len(rb) == 28

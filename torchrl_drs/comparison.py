@@ -28,10 +28,11 @@ Examples:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import signal
 import time
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -145,29 +146,50 @@ def _has_checkpoint(run_dir: Path) -> bool:
 _STOP = {"requested": False}
 
 
-def _child_pids(pid: int) -> list[int]:
-    """The direct children of ``pid``, read from ``/proc`` (Linux; elsewhere none)."""
-    children = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:  # "pid (comm) state ppid ...": comm may hold spaces and parentheses
-            ppid = int(stat.read_text().rsplit(")", 1)[1].split()[1])
-        except (OSError, IndexError, ValueError):
-            continue  # a process that ended meanwhile
-        if ppid == pid:
-            children.append(int(stat.parent.name))
-    return children
+def _job_registry(parent: int) -> Path:
+    """Where the job processes of the ``drs-compare`` process ``parent`` write their pids."""
+    import tempfile
+
+    return Path(tempfile.gettempdir()) / f"drs-compare-{parent}-jobs"
+
+
+@contextlib.contextmanager
+def _registered_job() -> Iterator[None]:
+    """Marks this process as running a comparison job for its parent, while it does.
+
+    Only a job in a process of its own (a local launcher's worker) registers: a job
+    run inside the ``drs-compare`` process itself gets its signals directly.
+    """
+    import os
+
+    parent = os.getppid()
+    registry = _job_registry(parent)
+    if not registry.is_dir():  # the sweep's process did not install forward_stop_signal
+        yield
+        return
+    mark = registry / str(os.getpid())
+    mark.touch()
+    try:
+        yield
+    finally:
+        mark.unlink(missing_ok=True)
 
 
 def forward_stop_signal() -> None:
     """Makes a SIGTERM to the sweep's own process reach the jobs running beside it.
 
-    With a local launcher (joblib's loky workers, submitit_local) the jobs run in child
-    processes that a ``kill <pid>`` of ``drs-compare`` does not reach: the parent died
-    and the orphaned workers went on to start the queued jobs. With this handler the
-    parent passes the signal on to its children and waits: each running job's trainer
-    checkpoints and stops, the job raises :class:`RunStopped`, and the launcher ends
-    the sweep without starting the rest. Rerunning the command with the same
-    ``hydra.sweep.dir`` continues it.
+    With joblib's local launcher (loky workers) the jobs run in child processes that a
+    ``kill <pid>`` of ``drs-compare`` does not reach: the parent died and the orphaned
+    workers went on to start the queued jobs. With this handler the parent passes the
+    signal on to the workers that are running a job (each registers its pid while it
+    does; an idle worker is left alone, since loky answers a dead worker by killing
+    the whole pool, including jobs still writing their checkpoint) and waits: each
+    running job's trainer checkpoints and stops, the job raises :class:`RunStopped`,
+    and no queued job starts. Rerunning the command with the same ``hydra.sweep.dir``
+    continues the sweep. A second SIGTERM, or one when no job runs in a process of
+    its own (joblib with ``n_jobs=1`` runs them in this process, whose trainer catches
+    the signal itself; submitit's launchers have their own processes), has the default
+    effect: the process ends.
 
     Examples:
         >>> import signal
@@ -177,14 +199,25 @@ def forward_stop_signal() -> None:
         'forward'
         >>> _ = signal.signal(signal.SIGTERM, previous)
     """
+    import atexit
     import os
+    import shutil
+
+    _STOP["requested"] = False
+    registry = _job_registry(os.getpid())
+    registry.mkdir(exist_ok=True)
+    atexit.register(shutil.rmtree, registry, ignore_errors=True)
 
     def forward(signum: int, _frame: Any) -> None:
+        signal.signal(signum, signal.SIG_DFL)  # a second one ends this process
+        pids = [int(p.name) for p in registry.iterdir() if p.name.isdigit()]
+        if not pids:
+            os.kill(os.getpid(), signum)  # nothing to pass on: the default effect
+            return
         _STOP["requested"] = True
-        pids = _child_pids(os.getpid())
         print(
-            f"[drs-compare] {signal.Signals(signum).name}: passed on to {len(pids)} job "
-            "processes; the running jobs checkpoint and stop, the queued ones do not start",
+            f"[drs-compare] {signal.Signals(signum).name}: passed on to the {len(pids)} "
+            "running jobs; they checkpoint and stop, the queued ones do not start",
             flush=True,
         )
         for pid in pids:
@@ -328,14 +361,19 @@ def run_comparison_job(cfg: DictConfig, job_dir: str | Path | None = None) -> di
     Returns:
         ``{"<variant>/success_rate": final greedy success, ...}``.
     """
-    from torchrl_drs.builders import learns_reward
-
     if _STOP["requested"]:
         raise RunStopped(
             f"not started ({cfg.rewards}, seed {cfg.seed}): a stop signal stopped this "
             "sweep. Run the same drs-compare command with hydra.sweep.dir=<this sweep's "
             "folder> to continue it."
         )
+    with _registered_job():  # forward_stop_signal passes a SIGTERM on to this process
+        return _run_job(cfg, job_dir)
+
+
+def _run_job(cfg: DictConfig, job_dir: str | Path | None) -> dict[str, float]:
+    from torchrl_drs.builders import learns_reward
+
     if job_dir is None:
         from hydra.core.hydra_config import HydraConfig
 

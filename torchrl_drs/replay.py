@@ -21,11 +21,15 @@ class FilledRowsCheckpointer(TensorStorageCheckpointer):
     paper) writes every checkpoint at full size however little it has collected
     (about 3 GB at the paper's 6M-step reuse budget, per checkpoint kept). This one
     writes rows ``[0, len)``: a storage that has not wrapped holds exactly those, and
-    one that has wrapped holds all its rows; an empty storage is saved as empty. The files are torchrl's own layout
-    (a memory-mapped TensorDict plus ``storage_metadata.json``), so either
-    checkpointer reads the other's non-empty checkpoints; loading allocates the storage
-    at its capacity as usual and copies the saved rows in. Pytree (non-TensorDict)
-    storages and save/load hooks are left to torchrl's checkpointer.
+    one that has wrapped holds all its rows; an empty storage is saved as empty. The
+    files keep torchrl's layout (a memory-mapped TensorDict plus
+    ``storage_metadata.json``, with the capacity added), and this checkpointer also
+    reads torchrl's full-size checkpoints; torchrl's cannot read a partly filled one of
+    these (it expects the whole storage). Loading allocates the storage at its
+    capacity as usual and copies the saved rows in; a buffer that had wrapped must be
+    loaded at its own capacity (its write cursor points into it). Multi-dimensional
+    (``ndim > 1``) and pytree storages and save/load hooks are left to torchrl's
+    checkpointer.
 
     Examples:
         >>> import tempfile, torch
@@ -52,19 +56,19 @@ class FilledRowsCheckpointer(TensorStorageCheckpointer):
         if not n:  # torchrl's refuses an uninitialised storage; an empty one loads as empty
             path.mkdir(exist_ok=True)
             return self._write_metadata(path, {}, is_pytree=False, length=0)
-        if self._save_hooks or not is_tensor_collection(storage._storage):
+        if self._save_hooks or storage.ndim != 1 or not is_tensor_collection(storage._storage):
             return super().dumps(storage, path)
         path.mkdir(exist_ok=True)
         # a view: memmap() writes its rows to disk without another in-memory copy
         storage._storage[:n].memmap(path, copy_existing=True)
-        self._write_metadata(path, {}, is_pytree=False, length=n)
+        self._write_metadata(path, {"max_size": int(storage.max_size)}, is_pytree=False, length=n)
 
     def loads(self, storage: Any, path: str | Path) -> None:
         path = Path(path)
         with open(path / "storage_metadata.json") as file:
             meta = json.load(file)
         n = int(meta["len"])
-        if self._load_hooks or not n or meta["is_pytree"]:
+        if self._load_hooks or not n or meta["is_pytree"] or storage.ndim != 1:
             return super().loads(storage, path)
         saved = TensorDict.load_memmap(path)
         if saved.batch_size[0] < n:
@@ -78,6 +82,14 @@ class FilledRowsCheckpointer(TensorStorageCheckpointer):
                 f"replay checkpoint {path}: {n} saved rows do not fit this storage's "
                 f"capacity {storage.max_size}. Resume with the capacity the run was "
                 "saved with (algo.replay.buffer_size)."
+            )
+        saved_size = (meta.get("metadata") or {}).get("max_size")
+        if saved_size is not None and n == int(saved_size) and storage.max_size != n:
+            raise ValueError(
+                f"replay checkpoint {path}: the buffer had wrapped at its capacity {n} (its "
+                f"write cursor points into those rows); this storage has capacity "
+                f"{storage.max_size}. Resume with the capacity the run was saved with "
+                "(algo.replay.buffer_size)."
             )
         if not storage.initialized:
             storage._init(saved[0])
