@@ -323,6 +323,14 @@ def test_evaluation_says_how_many_models_it_covered():
     out = evaluate(env, None, 6, 5, ["grasped", "placed", "success"])  # random actions
     assert out["eval/episodes"] == 6 and 2 <= out["eval/models"] <= 6
     env.close()
+    # the CPU configs' new model every 4 episodes per env: evaluation still gets new ones
+    # every round (it covered 2 models in 3 rounds of 2 before)
+    cfg = _cfg("learn", "task=pick_place_test")
+    assert cfg.task.env.reconfiguration_freq == 4
+    env = make_env(cfg, 2, seed=0)
+    out = evaluate(env, None, 6, 3, ["grasped", "placed", "success"])
+    assert out["eval/models"] >= 4
+    env.close()
 
 
 def test_an_env_that_keeps_its_models_gets_new_ones_by_truncation_and_in_evaluation():

@@ -259,9 +259,11 @@ def evaluate(
     the human reward, whatever reward trains the agent); and ``eval/models``: how many
     distinct models (objects, faucets, cabinets) those episodes ran on, for envs that
     report them (:attr:`~torchrl_drs.envs.ManiSkillEnv.model_ids`), so an evaluation
-    number says what it rests on. An env with a model set that does not reconfigure
-    on its own (a GPU env, ``reconfiguration_freq=0``) is asked to load new models
-    before every round (:meth:`~torchrl_drs.envs.ManiSkillEnv.request_reconfigure`).
+    number says what it rests on. An env with a model set is asked to load new models
+    before every round (:meth:`~torchrl_drs.envs.ManiSkillEnv.request_reconfigure`), so
+    ``episodes`` episodes on ``n`` envs cover up to ``episodes`` models (a GPU env,
+    ``reconfiguration_freq=0``, would keep ``n``; a CPU one, reconfiguring every 4
+    episodes, about ``episodes / 4``).
 
     Examples:
         >>> from torchrl_drs.trainer import make_env
@@ -271,13 +273,10 @@ def evaluate(
     n_envs = env.batch_size[0] if env.batch_size else 1
     highest, returns, env_returns, models = [], [], [], set()
     base = getattr(env, "base_env", env)
-    # an env with a model set that never reconfigures on its own (a GPU env) would run
-    # every round, and every evaluation, on the same n_envs models: new ones each round
-    renew = (
-        hasattr(base, "request_reconfigure")
-        and not base.reconfigures_itself
-        and any(m is not None for m in base.model_ids)
-    )
+    # an env with a model set gets new models every round: one that never reconfigures
+    # on its own (a GPU env) would run every evaluation on the same n_envs models, and
+    # one that reconfigures every few episodes (the CPU configs: 4) on a handful
+    renew = hasattr(base, "request_reconfigure") and any(m is not None for m in base.model_ids)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         for r in range(math.ceil(episodes / n_envs)):
             if renew:
