@@ -289,3 +289,8 @@ def test_resume_can_extend_the_budget(tmp_path):
     steps = [int(r["step"]) for r in read_metrics(tmp_path)]
     assert steps == sorted(set(steps))
     assert steps[-1] == 4800  # the curve goes on past the old budget
+    # a second extension: the checkpoints of the first one saved total_steps=4800 in their
+    # config while the storage kept 3200 rows; the capacity is read from the storage
+    out = run("drs-learn", *common, "total_steps=6400", "resume=true", f"hydra.run.dir={tmp_path}")
+    assert "keeping the saved replay capacity 3200" in out.stdout
+    assert [int(r["step"]) for r in read_metrics(tmp_path)][-1] == 6400

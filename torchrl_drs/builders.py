@@ -430,12 +430,38 @@ def replay_capacity(cfg: DictConfig, resume_path: Path | None = None) -> int:
     size = int(cfg.algo.replay.get("buffer_size") or cfg.total_steps)
     if resume_path is None:
         return size
-    saved = Checkpoint.read_component(resolve_checkpoint_path(resume_path), "config")
-    saved_replay = saved["algo"].get("replay", saved["algo"])
-    saved_size = int(saved_replay.get("buffer_size") or saved["total_steps"])
+    path = resolve_checkpoint_path(resume_path)
+    saved_size = _saved_replay_capacity(path)
+    if saved_size is None:  # no storage files to read it from: the saved config's
+        saved = Checkpoint.read_component(path, "config")
+        saved_replay = saved["algo"].get("replay", saved["algo"])
+        saved_size = int(saved_replay.get("buffer_size") or saved["total_steps"])
     if saved_size != size:
         print(f"[drs] resume: keeping the saved replay capacity {saved_size} (config asks {size})")
     return saved_size
+
+
+def _saved_replay_capacity(checkpoint: Path) -> int | None:
+    """The capacity of the replay storage a checkpoint holds, read from its files.
+
+    Not from the saved config: a run resumed with a larger ``total_steps`` keeps its
+    storage's capacity but saves the new config, so the config of its checkpoints no
+    longer says the storage's size (a second resume then failed to load the storage).
+    """
+    import json
+
+    record = Checkpoint.manifest(checkpoint)["components"].get("replay_buffer")
+    if not record:
+        return None
+    storage = Path(checkpoint) / record["path"] / "storage"
+    try:
+        meta = json.loads((storage / "storage_metadata.json").read_text())
+        size = (meta.get("metadata") or {}).get("max_size")  # FilledRowsCheckpointer's
+        if size is None:  # torchrl's layout: the memory-mapped storage at full size
+            size = json.loads((storage / "meta.json").read_text())["shape"][0]
+        return int(size)
+    except (OSError, KeyError, IndexError, ValueError):
+        return None
 
 
 def make_replay_buffer(
