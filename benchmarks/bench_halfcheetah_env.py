@@ -36,6 +36,7 @@ import statistics
 import tempfile
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import torch
@@ -49,6 +50,11 @@ def _ours(n: int, steps: int) -> Callable[[], float]:
     from torchrl_drs.envs.locomotion.halfcheetah import HalfCheetahEnv
 
     env = TransformedEnv(HalfCheetahEnv(n, max_steps=1000, seed=0), StageIndicatorTransform({}))
+    return _torchrl_steps(env, n, steps)
+
+
+def _torchrl_steps(env: Any, n: int, steps: int) -> Callable[[], float]:
+    """A timed loop of ``steps`` torchrl ``step_and_maybe_reset`` calls with seeded random actions."""
     gen = torch.Generator().manual_seed(0)
     td = env.reset()
 
@@ -104,18 +110,7 @@ def _torchrl_gymenv(n: int, steps: int) -> Callable[[], float]:
 
     env = GymEnv("HalfCheetah-v5", num_envs=n)
     env.set_seed(0)
-    td = env.reset()
-    gen = torch.Generator().manual_seed(0)
-
-    def run() -> float:
-        nonlocal td
-        t = time.perf_counter()
-        for _ in range(steps):
-            td["action"] = torch.rand(n, 6, generator=gen) * 2 - 1
-            _, td = env.step_and_maybe_reset(td)
-        return time.perf_counter() - t
-
-    return run
+    return _torchrl_steps(env, n, steps)
 
 
 def _mj_rollout(n: int, steps: int) -> Callable[[], float]:
