@@ -34,13 +34,14 @@ Levers (``--levers``) are extra rows named ``BASE+MOD+MOD...``, BASE ``ours`` or
   backward; optimizers and target update stay eager);
 - ``fused``: every Adam with ``fused=True`` (on CPU, torch's default Adam is the
   per-parameter for-loop, neither foreach nor fused);
-- ``novmap`` (ours): ``SACLoss(..., deactivate_vmap=True)``, the twin critics looped
-  instead of vmapped (built by wrapping ``SACLoss`` at construction, source untouched);
+- ``stock`` (ours): the agent built with torchrl's own ``SACLoss`` (its functional
+  forward) instead of ``DirectSACLoss`` (bitwise the same losses; what ``SACAgent`` used
+  before it); shows what the direct forward buys;
 - ``bf16``: the update under ``torch.autocast(<device type>, dtype=torch.bfloat16)`` (speed only:
   whether bf16 learns as well is not checked here).
 
-``--levers all`` runs every lever alone, then the combinations ``ours+novmap+fused``
-(+``compile``, +``bf16``). Each row's compile time is printed when it is built; a
+``--levers all`` runs every lever alone (``ours`` already loops its critics and uses
+fused Adam: the former ``novmap`` / ``fused`` levers of ``ours`` are its defaults now). Each row's compile time is printed when it is built; a
 row also says WARNING if its parameters or targets did not move (a silently broken
 compiled update) or its losses are not finite.
 
@@ -58,7 +59,7 @@ Usage::
     OMP_NUM_THREADS=1 python benchmarks/bench_sac_update.py                 # ours vs plain, ~1 min
     python benchmarks/bench_sac_update.py --device cuda                     # the same on the GPU
     OMP_NUM_THREADS=1 python benchmarks/bench_sac_update.py --levers all    # + every lever, ~10 min
-    OMP_NUM_THREADS=1 python benchmarks/bench_sac_update.py --levers ours+novmap,ours+fused
+    OMP_NUM_THREADS=1 python benchmarks/bench_sac_update.py --levers ours+stock,plain+fused
 
 This is a script, not a test: it asserts nothing about speed.
 """
@@ -89,7 +90,7 @@ MODIFIERS = {
     "compile-ro": "torch.compile of the update, mode reduce-overhead",
     "compile-loss": "ours only: agent.loss.compile() (loss forward + backward; optimizers eager)",
     "fused": "Adam(fused=True) for every optimizer",
-    "novmap": "ours only: SACLoss(deactivate_vmap=True), the twin critics looped",
+    "stock": "ours only: torchrl's own SACLoss forward instead of DirectSACLoss",
     "bf16": "the update under torch.autocast(<device type>, dtype=torch.bfloat16)",
 }
 #: What --levers all runs: each lever alone, then the promising combinations.
@@ -97,16 +98,12 @@ LEVERS = (
     "ours+compile",
     "ours+compile-ro",
     "ours+compile-loss",
-    "ours+fused",
-    "ours+novmap",
+    "ours+stock",
     "ours+bf16",
     "plain+compile",
     "plain+compile-ro",
     "plain+fused",
     "plain+bf16",
-    "ours+novmap+fused",
-    "ours+novmap+fused+compile",
-    "ours+novmap+fused+bf16",
 )
 
 
@@ -119,8 +116,8 @@ def parse_variant(name: str) -> tuple[str, set[str]]:
         raise ValueError(
             f"variant {name!r}: unknown modifiers {bad}; choose from {list(MODIFIERS)}"
         )
-    if base == "plain" and {"novmap", "compile-loss"} & set(mods):
-        raise ValueError(f"variant {name!r}: novmap / compile-loss apply to ours only")
+    if base == "plain" and {"stock", "compile-loss"} & set(mods):
+        raise ValueError(f"variant {name!r}: stock / compile-loss apply to ours only")
     if len({"compile", "compile-ro", "compile-loss"} & set(mods)) > 1:
         raise ValueError(f"variant {name!r}: pick one compile modifier")
     return base, set(mods)
@@ -284,7 +281,7 @@ class PlainSAC:
 
 
 # ------------------------------------------------------------------ variants
-def _build_ours(args: argparse.Namespace, *, novmap: bool = False, fused: bool = False):
+def _build_ours(args: argparse.Namespace, *, stock: bool = False, fused: bool = False):
     from torchrl.data import Bounded
     from torchrl.objectives import group_optimizers
 
@@ -295,13 +292,15 @@ def _build_ours(args: argparse.Namespace, *, novmap: bool = False, fused: bool =
     kw = dict(
         hidden=args.hidden, depth=args.depth, gamma=0.8, tau=0.005, lr=3e-4, device=args.device
     )
-    if novmap:  # construct SACLoss with deactivate_vmap=True without touching the source
-        orig = sac_mod.SACLoss
-        sac_mod.SACLoss = functools.partial(orig, deactivate_vmap=True)
+    if stock:  # torchrl's SACLoss in place of DirectSACLoss, without touching the source
+        from torchrl.objectives.sac import SACLoss
+
+        orig = sac_mod.DirectSACLoss
+        sac_mod.DirectSACLoss = SACLoss
         try:
             agent = SACAgent(OBS_DIM, spec, **kw)
         finally:
-            sac_mod.SACLoss = orig
+            sac_mod.DirectSACLoss = orig
     else:
         agent = SACAgent(OBS_DIM, spec, **kw)
     if fused:  # what sac.py would do with Adam(..., fused=True)
@@ -344,7 +343,7 @@ def make_variant(
         return fn
 
     if base == "ours":
-        agent = _build_ours(args, novmap="novmap" in mods, fused="fused" in mods)
+        agent = _build_ours(args, stock="stock" in mods, fused="fused" in mods)
         update = compiled(agent.update)
         if "compile-loss" in mods:
             agent.loss.compile()

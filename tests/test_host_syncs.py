@@ -1,10 +1,11 @@
-"""No device-to-host read per update in our part of the training round (issue: GPU path, item 7).
+"""No device-to-host read per update in the training round (issue: GPU path, item 7).
 
 On a GPU every ``.item()`` / ``bool()`` / ``int()`` / ``float()`` of a device tensor waits
 for the device. They all dispatch ``aten._local_scalar_dense``, on the CPU too, so a
 dispatch mode counts them here; each read is attributed to the innermost frame of this
-library or of torchrl, and ours must be none. (torchrl's own ``TanhNormal`` reads a few
-per update when it is built; those are counted and printed, not asserted.)
+library or of torchrl, and there must be none: ours, and torchrl's (its ``TanhNormal``
+read 3 values per construction, 6 per SAC update, until ``DirectSACLoss`` stopped
+building it in the update).
 """
 
 from __future__ import annotations
@@ -62,12 +63,9 @@ def test_an_update_round_reads_nothing_back_from_the_device(tmp_path, monkeypatc
         overrides = [*TINY, "total_steps=3072", f"reward={reward}", f"demos={demos}"]
         cfg = compose("learn", overrides=overrides)
     trainer_module.train(cfg, tmp_path / "run")
-    reads = counted["reads"]
-    ours = {where: n for where, n in reads.items() if "torchrl_drs" in where}
-    theirs = {where: n for where, n in reads.items() if "torchrl_drs" not in where}
-    print(f"{counted['updates']} updates; torchrl's own reads: {theirs}")
+    reads = dict(counted["reads"])
     assert counted["updates"] >= 2
-    assert not ours, f"host reads in torchrl_drs during an update round: {ours}"
+    assert not reads, f"host reads (where: how many) during an update round: {reads}"
 
 
 def test_a_bad_stage_on_an_accelerator_gives_a_nan_reward_not_a_read(monkeypatch):

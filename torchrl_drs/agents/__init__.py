@@ -12,8 +12,17 @@ from torchrl.data import TensorSpec
 from torchrl_drs.agents.dqn import DQNAgent
 from torchrl_drs.agents.loading import load_agent
 from torchrl_drs.agents.sac import SACAgent, TanhLogStd
+from torchrl_drs.agents.sac_loss import DirectSACLoss
 
-__all__ = ["Agent", "DQNAgent", "SACAgent", "TanhLogStd", "load_agent", "make_agent"]
+__all__ = [
+    "Agent",
+    "DQNAgent",
+    "DirectSACLoss",
+    "SACAgent",
+    "TanhLogStd",
+    "load_agent",
+    "make_agent",
+]
 
 
 @runtime_checkable
