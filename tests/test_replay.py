@@ -7,10 +7,14 @@ from pathlib import Path
 import pytest
 import torch
 from tensordict import TensorDict
-from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data import Bounded, LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.checkpointers import TensorStorageCheckpointer
 
-from torchrl_drs.replay import FilledRowsCheckpointer, filled_bytes
+from torchrl_drs import StageDiscriminator, StageRewardTransform
+from torchrl_drs.agents import SACAgent
+from torchrl_drs.metrics import LoggingWindow
+from torchrl_drs.replay import FilledRowsCheckpointer, filled_bytes, replay_keys
+from torchrl_drs.trainer import RunState, store_batch, update_round
 
 CAPACITY = 50_000
 
@@ -132,3 +136,63 @@ def test_multi_dimensional_storages_are_left_to_torchrl(tmp_path):
     )
     back.loads(tmp_path)
     assert len(back) == len(rb) == 28
+
+
+def _collector_batch(n: int, obs_dim: int = 3) -> TensorDict:
+    """What a collector hands the trainer: the update's entries plus policy outputs and infos."""
+    info = {"elapsed_steps": torch.zeros(n, 1), "is_grasped": torch.zeros(n, 1, dtype=torch.bool)}
+    return TensorDict(
+        observation=torch.randn(n, obs_dim),
+        action=torch.rand(n, 2) * 2 - 1,
+        loc=torch.zeros(n, 2),
+        scale=torch.ones(n, 2),
+        stage=torch.zeros(n, 1, dtype=torch.long),
+        collector=TensorDict(traj_ids=torch.arange(n), batch_size=[n]),
+        **info,
+        next=TensorDict(
+            observation=torch.randn(n, obs_dim),
+            reward=torch.zeros(n, 1),
+            done=torch.zeros(n, 1, dtype=torch.bool),
+            terminated=torch.zeros(n, 1, dtype=torch.bool),
+            truncated=torch.zeros(n, 1, dtype=torch.bool),
+            stage=torch.ones(n, 1, dtype=torch.long),
+            **info,
+            batch_size=[n],
+        ),
+        batch_size=[n],
+    )
+
+
+def test_the_trainer_stores_only_what_the_update_and_the_sample_time_reward_read():
+    agent = SACAgent(3, Bounded(-1.0, 1.0, shape=(2,)), hidden=8, depth=1)
+    rb = ReplayBuffer(storage=LazyTensorStorage(64), batch_size=8)
+    rb.append_transform(StageRewardTransform(StageDiscriminator(3, 2)))
+    window = LoggingWindow(2, ["success"])
+    store_batch(_collector_batch(16).reshape(2, 8), RunState(), agent, rb, window)
+    stored = set(rb.storage._storage.keys(True, True))
+    assert stored == {
+        "observation",
+        "action",
+        "stage",
+        ("next", "observation"),
+        ("next", "reward"),
+        ("next", "done"),
+        ("next", "terminated"),
+        ("next", "stage"),
+    }
+    update_round(agent, rb, 2, RunState(), window)  # the update finds all it reads
+    assert torch.equal(rb.sample()["next", "reward"], torch.full((8, 1), -1.5))  # (3*1+0)/6-2
+
+
+def test_a_buffer_saved_with_every_key_takes_the_trimmed_transitions_after_a_resume(tmp_path):
+    full = _collector_batch(10)
+    old = _rb(capacity=100)
+    old.extend(full)  # a checkpoint from before the trimming: every entry stored
+    old.dumps(tmp_path)
+    resumed = _rb(capacity=100)
+    resumed.loads(tmp_path)
+    keys = replay_keys(SACAgent(3, Bounded(-1.0, 1.0, shape=(2,)), hidden=8, depth=1).loss, resumed)
+    resumed.extend(_collector_batch(10).select(*keys, strict=False))
+    assert len(resumed) == 20
+    assert torch.equal(resumed[:10]["observation"], full["observation"])
+    assert resumed[10:]["next", "observation"].shape == (10, 3)

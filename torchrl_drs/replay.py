@@ -1,4 +1,4 @@
-"""Replay storage pieces torchrl does not have: a checkpointer that writes only the filled rows."""
+"""Replay storage pieces torchrl does not have: a checkpointer that writes only the filled rows, the keys worth storing."""
 
 from __future__ import annotations
 
@@ -7,9 +7,47 @@ from pathlib import Path
 from typing import Any
 
 from tensordict import TensorDict, is_tensor_collection
+from tensordict.utils import NestedKey
+from torchrl.data import ReplayBuffer
 from torchrl.data.replay_buffers.checkpointers import TensorStorageCheckpointer
 
-__all__ = ["FilledRowsCheckpointer", "filled_bytes"]
+__all__ = ["FilledRowsCheckpointer", "filled_bytes", "replay_keys"]
+
+
+def replay_keys(loss: Any, replay_buffer: ReplayBuffer) -> list[NestedKey] | None:
+    """The entries of a transition the replay buffer needs: the loss's inputs and what its transforms read.
+
+    A collector's batch carries more than an update reads: the policy's ``loc`` and
+    ``scale``, the collector's trajectory ids, and every info entry of the env at both
+    the root and under ``"next"`` (29 entries on a ManiSkill pick-and-place env, 7 of
+    which SAC reads). Storing only the needed ones makes every extend, sample and
+    checkpoint move less. The loss's ``in_keys`` (torchrl's losses declare them) plus
+    each replay transform's ``in_keys``, at the root and under ``"next"`` (a sample-time
+    reward reads the next state). ``None`` (store everything) when the loss declares
+    no ``in_keys``.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.data import Bounded, LazyTensorStorage, ReplayBuffer
+        >>> from torchrl_drs import StageDiscriminator, StageRewardTransform
+        >>> from torchrl_drs.agents import SACAgent
+        >>> agent = SACAgent(3, Bounded(-1.0, 1.0, shape=(2,)), hidden=8, depth=1)
+        >>> rb = ReplayBuffer(storage=LazyTensorStorage(10))
+        >>> rb = rb.append_transform(StageRewardTransform(StageDiscriminator(3, 2)))
+        >>> sorted(map(str, replay_keys(agent.loss, rb)))  # doctest: +NORMALIZE_WHITESPACE
+        ["('next', 'done')", "('next', 'observation')", "('next', 'reward')", "('next', 'stage')",
+         "('next', 'terminated')", 'action', 'observation', 'stage']
+    """
+    in_keys = getattr(loss, "in_keys", None)
+    if in_keys is None:
+        return None
+    keys: dict[NestedKey, None] = dict.fromkeys(in_keys)
+    transform = replay_buffer.transform
+    for t in getattr(transform, "transforms", [transform] if transform is not None else []):
+        for key in getattr(t, "in_keys", None) or []:
+            keys[key] = None
+            keys[("next", *((key,) if isinstance(key, str) else key))] = None
+    return list(keys)
 
 
 class FilledRowsCheckpointer(TensorStorageCheckpointer):

@@ -66,6 +66,7 @@ from torchrl_drs.metrics import (
     timed,
 )
 from torchrl_drs.objectives import discriminator_step
+from torchrl_drs.replay import replay_keys
 from torchrl_drs.rundir import RunDirLock, find_intact_checkpoint, refuse_unsafe_pickles
 
 __all__ = [
@@ -169,7 +170,9 @@ def store_batch(
     state.step += batch.numel()
     agent.set_env_steps(state.step)
     with timeit("replay_extend"):
-        replay_buffer.extend(batch.reshape(-1))
+        keys = replay_keys(getattr(agent, "loss", None), replay_buffer)
+        rows = batch.reshape(-1)
+        replay_buffer.extend(rows if keys is None else rows.select(*keys, strict=False))
     with timeit("logging"):  # the env's own reward (a learned one is applied at sample time)
         window.episodes.update(batch)
     if learning is not None:
