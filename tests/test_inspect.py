@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+
 import pytest
 import torch
 
@@ -116,3 +118,33 @@ def test_a_task_of_another_layout_or_family_is_refused(tmp_path, capsys):
     with pytest.raises(RewardCompatibilityError, match="navigation_test, navigation_train"):
         inspect_artifact(other, TASK, episodes=2, out=tmp_path / "o")
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("saturated", [True, False])
+def test_a_reuse_run_logs_its_frozen_heads_saturation_and_warns_on_a_flat_one(
+    tmp_path, capsys, saturated
+):
+    from hydra import compose, initialize_config_module
+    from tiny_point import TINY
+
+    from torchrl_drs.trainer import train
+
+    artifact = _artifact(tmp_path / "reward.pt", bias2=-50.0 if saturated else None)
+    reuse_task = [o.replace("_train", "_test") if o.startswith("task=") else o for o in TINY]
+    with initialize_config_module("torchrl_drs.conf", version_base=None):
+        cfg = compose(
+            "reuse",
+            [*reuse_task, "total_steps=1024", "reward=drs", f"reward.checkpoint={artifact}"],
+        )
+    train(cfg, tmp_path / "run")
+    with open(tmp_path / "run" / "metrics.csv") as f:
+        rows = [r for r in csv.DictReader(f) if r.get("reward/saturated_head0")]
+    assert rows, "no reward/saturated_head0 column in a reuse run's metrics"
+    head0 = [float(r["reward/saturated_head0"]) for r in rows]
+    err = capsys.readouterr().err
+    if saturated:  # bias -50: tanh(D_0) = -1 on every state
+        assert head0 == [1.0] * len(rows)
+        assert "warning: frozen reward head 0 is saturated" in err
+    else:  # a fresh head: logits near 0, nowhere at the floor
+        assert max(head0) < 0.5
+        assert "is saturated" not in err

@@ -313,7 +313,7 @@ class RewardLearning:
         ``train/reach_*``) passed its stage, a one-line warning says what that means,
         once per head and run.
         """
-        from torchrl_drs.diagnostics import head_saturation
+        from torchrl_drs.diagnostics import head_saturation, warn_if_flat
 
         self.early_stop.end_window()
         self.early_stop.apply(self.discriminator)
@@ -338,16 +338,7 @@ class RewardLearning:
             share = float(head_saturation(disc, failures[k])[k])
             out[f"disc/saturated_head{k}"] = share
             reach = window.get(passed[k], float("nan")) if k < len(passed) else float("nan")
-            if share > 0.9 and reach == 0.0 and k not in self._warned:
-                self._warned.add(k)
-                print(
-                    f"[drs] warning: discriminator head {k} is saturated: its reward term is at "
-                    f"the floor on {share:.0%} of the agent's states while no episode of this "
-                    f"window passed stage {k}. The learned reward is flat there (no gradient "
-                    "towards the next stage) until the agent reaches it by exploration; common "
-                    "early in a run, a problem if it persists (drs-inspect shows where).",
-                    file=sys.stderr,
-                )
+            warn_if_flat(k, share, reach, "discriminator head", self._warned)
         return out
 
     def checkpoint_components(self) -> dict[str, Any]:
@@ -358,6 +349,29 @@ class RewardLearning:
             "stage_buffers": self.buffers,
             "early_stop": self.early_stop,
         }
+
+
+def make_reward_monitor(
+    cfg: DictConfig, reward: StageDiscriminator | None, replay_buffer: ReplayBuffer
+) -> Any:
+    """A :class:`~torchrl_drs.diagnostics.FrozenRewardMonitor` for a reuse run on frozen DrS heads; else ``None``.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> from torchrl.data import LazyTensorStorage
+        >>> cfg = OmegaConf.create({"phase": "reuse", "reward": {"formulation": "drs"}})
+        >>> rb = ReplayBuffer(storage=LazyTensorStorage(8))
+        >>> type(make_reward_monitor(cfg, StageDiscriminator(3, 2), rb)).__name__
+        'FrozenRewardMonitor'
+        >>> make_reward_monitor(OmegaConf.merge(cfg, {"phase": "learn"}), StageDiscriminator(3, 2), rb)
+    """
+    from torchrl_drs.diagnostics import FrozenRewardMonitor
+
+    if cfg.phase != "reuse" or cfg.reward.formulation not in ("drs", "sum_tanh"):
+        return None
+    if not isinstance(reward, StageDiscriminator):
+        return None
+    return FrozenRewardMonitor(reward, replay_buffer)
 
 
 def stage_buffer_capacity(cfg: DictConfig) -> int:

@@ -13,6 +13,9 @@ together for a reward artifact.
   commands, a constant dimension...) that a head may learn instead of task progress.
 - :func:`reward_rises`: the share of episodes whose reward goes up with time
   (Kendall's tau with the step index), optionally within a stage.
+- :func:`warn_if_flat`: the one-line warning of a head saturated while no episode
+  passed its stage; :class:`FrozenRewardMonitor` logs saturation per window in a
+  reuse run (the learning phase logs it from its stage buffers).
 - :func:`first_rows`, :func:`episodes_padded`: from a flat demo TensorDict
   (an ``"episode"`` column, rows of an episode contiguous and in time order) to
   per-episode rows.
@@ -21,16 +24,19 @@ together for a reward artifact.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+import sys
+from collections.abc import Mapping, Sequence
 
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
+from torchrl.data import ReplayBuffer
 
 from torchrl_drs.modules import StageDiscriminator
 
 __all__ = [
+    "FrozenRewardMonitor",
     "episodes_padded",
     "first_row_separability",
     "first_rows",
@@ -39,6 +45,7 @@ __all__ = [
     "head_saturation",
     "kendall_tau_with_time",
     "reward_rises",
+    "warn_if_flat",
 ]
 
 
@@ -108,6 +115,93 @@ def head_saturation(
     mask = _stage_mask(stage, obs.shape[0], disc.n_stages, obs.device)
     saturated = (h < -1.0 + tol) & mask
     return saturated.sum(0).float() / mask.sum(0).float()  # 0 / 0 = NaN
+
+
+def warn_if_flat(k: int, share: float, passed: float, whose: str, warned: set[int]) -> None:
+    """Prints, once per head (``warned`` remembers), that head ``k`` is saturated while nothing passed its stage.
+
+    Fires when ``share`` (:func:`head_saturation` of the agent's states) is above 0.9
+    and ``passed`` (the share of the window's episodes that passed stage ``k``) is 0:
+    the flat-reward regime, where the reward gives the policy no gradient towards the
+    next stage and only exploration can get it there.
+
+    Examples:
+        >>> warned = set()
+        >>> warn_if_flat(0, 0.95, 0.0, "discriminator head", warned)  # prints to stderr
+        >>> warned
+        {0}
+    """
+    if share > 0.9 and passed == 0.0 and k not in warned:
+        warned.add(k)
+        print(
+            f"[drs] warning: {whose} {k} is saturated: its reward term is at the floor on "
+            f"{share:.0%} of the agent's states while no episode of this window passed "
+            f"stage {k}. The learned reward is flat there (no gradient towards the next "
+            "stage) until the agent reaches it by exploration; common early in a run, a "
+            "problem if it persists (drs-inspect shows where).",
+            file=sys.stderr,
+        )
+
+
+class FrozenRewardMonitor:
+    """Per logging window of a reuse run: each frozen head's saturation on the agent's states at its stage.
+
+    The learning phase logs ``disc/saturated_head<k>`` from its stage buffers; a reuse
+    run has none, so this samples ``n`` stored transitions from the agent's replay
+    buffer (its storage, not its sample-time transforms, and with the run's random
+    draws left alone) and logs ``reward/saturated_head<k>``: the share of those whose
+    next state is at stage ``k`` on which head ``k``'s term is at its floor
+    (:func:`head_saturation`; NaN when none is at stage ``k``). The
+    :func:`warn_if_flat` warning fires as in the learning phase.
+
+    Args:
+        discriminator (StageDiscriminator): the frozen heads.
+        replay_buffer (ReplayBuffer): the agent's buffer, holding ``("next",
+            "observation")`` and ``("next", "stage")``.
+        n (int): transitions sampled per window. Defaults to ``1024``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import LazyTensorStorage
+        >>> disc = StageDiscriminator(obs_dim=2, n_stages=1).mark_all_trained()
+        >>> rb = ReplayBuffer(storage=LazyTensorStorage(8))
+        >>> _ = rb.extend(TensorDict(next=TensorDict(observation=torch.zeros(8, 2),
+        ...     stage=torch.zeros(8, 1, dtype=torch.long), batch_size=[8]), batch_size=[8]))
+        >>> FrozenRewardMonitor(disc, rb).end_window({"train/success_rate": 0.0})
+        {'reward/saturated_head0': 0.0}
+    """
+
+    def __init__(
+        self, discriminator: StageDiscriminator, replay_buffer: ReplayBuffer, n: int = 1024
+    ) -> None:
+        self.discriminator = discriminator
+        self.replay_buffer = replay_buffer
+        self.n = n
+        self._warned: set[int] = set()
+
+    def end_window(self, window: Mapping[str, float] | None = None) -> dict[str, float]:
+        """The window's ``reward/saturated_head<k>``; warns on a flat head (see the class docstring)."""
+        storage = self.replay_buffer.storage
+        size = len(storage)
+        if size == 0:
+            return {}
+        device = self.discriminator.device
+        cuda = [device.index or 0] if device.type == "cuda" else []
+        with torch.random.fork_rng(devices=cuda):  # a diagnostic: leaves the run's draws alone
+            rows = storage.get(torch.randint(size, (min(self.n, size),)))
+        shares = head_saturation(
+            self.discriminator, rows["next", "observation"], rows["next", "stage"]
+        )
+        # passing stage k = reaching stage k + 1: reach_<stage names> in stage order, then success
+        window = window or {}
+        passed = [key for key in window if key.startswith("train/reach_")] + ["train/success_rate"]
+        out = {}
+        for k, share in enumerate(shares.tolist()):
+            out[f"reward/saturated_head{k}"] = share
+            reach = window.get(passed[k], float("nan")) if k < len(passed) else float("nan")
+            warn_if_flat(k, share, reach, "frozen reward head", self._warned)
+        return out
 
 
 def head_logit_range(

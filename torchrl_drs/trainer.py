@@ -47,6 +47,7 @@ from torchrl_drs.builders import (
     make_replay_buffer,
     make_reward,
     make_reward_learning,
+    make_reward_monitor,
     observation_dim,
     restore_or_load_demos,
     save_learned_reward,
@@ -268,12 +269,15 @@ def log_window(
     log_every: int,
     learning: RewardLearning | None = None,
     evaluation: Evaluation | None = None,
+    monitor: Any = None,
 ) -> dict[str, float]:
     """Ends a logging window: its metrics, as one row to each of ``writers`` (``log_metrics(metrics, step)``).
 
     The row holds the window's means and finished episodes
     (:meth:`~torchrl_drs.metrics.LoggingWindow.pop_metrics`), head early stop
-    (``learning``: judged here, per window), an evaluation when one is due, the
+    (``learning``: judged here, per window), a frozen reward's saturation
+    (``monitor``, a :class:`~torchrl_drs.diagnostics.FrozenRewardMonitor`), an
+    evaluation when one is due, the
     env-step rates and the ``time/<phase>_s`` of :data:`~torchrl_drs.metrics.PHASES`.
     Schedules the next window; returns the row's metrics.
 
@@ -291,6 +295,8 @@ def log_window(
         metrics = window.pop_metrics()
         if learning is not None:
             metrics.update(learning.end_window(metrics))
+        if monitor is not None:
+            metrics.update(monitor.end_window(metrics))
     if evaluation is not None and evaluation.every and state.step >= state.next_eval:
         metrics.update(evaluation())
         state.next_eval += evaluation.every
@@ -466,6 +472,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume_path: Path | None) -> dict[str
     )
     replay_buffer = make_replay_buffer(cfg, reward, device, resume_path)
     learning = make_reward_learning(cfg, reward, device)
+    monitor = make_reward_monitor(cfg, reward, replay_buffer)
     state = RunState()
     checkpointer = make_checkpointer(
         cfg, run_dir / "checkpoints", agent, replay_buffer, state, learning, resume_path
@@ -493,7 +500,10 @@ def _train(cfg: DictConfig, run_dir: Path, resume_path: Path | None) -> dict[str
                 bar.update(batch.numel())
                 if state.step >= state.next_log:
                     window_start = window.clock.steps_at_window
-                    last.update(log_window(state, window, writers, log_every, learning, evaluation))
+                    row = log_window(
+                        state, window, writers, log_every, learning, evaluation, monitor
+                    )
+                    last.update(row)
                     noted = noted or _note_gpu_sized_on_cpu(cfg, device, state, last, window_start)
                     bar.set_postfix_str(_progress_text(last, window.names), refresh=False)
                 checkpointer.save(state.step)
