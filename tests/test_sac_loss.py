@@ -72,10 +72,12 @@ def test_losses_and_gradients_are_torchrls_bitwise(monkeypatch, depth, obs_dim, 
             assert g is None or torch.equal(g, other), name
 
 
-def test_a_training_run_is_torchrls_bitwise(monkeypatch):
+@pytest.mark.parametrize("autocast", [None, "bf16"])
+def test_a_training_run_is_torchrls_bitwise(monkeypatch, autocast):
     """500 updates (optimiser steps, target updates) of both losses end at the same parameters."""
     spec = Bounded(-1.0, 1.0, shape=(2,))
-    agent, twin = _agents(monkeypatch, 0, 6, spec, hidden=32, depth=2, gamma=0.9)
+    kw = dict(hidden=32, depth=2, gamma=0.9, autocast=autocast)
+    agent, twin = _agents(monkeypatch, 0, 6, spec, **kw)
     for step in range(500):
         batch = _batch(32, 6, 2, step)
         for a in (agent, twin):
