@@ -313,7 +313,7 @@ class RewardLearning:
         ``train/reach_*``) passed its stage, a one-line warning says what that means,
         once per head and run.
         """
-        from torchrl_drs.diagnostics import head_saturation, warn_if_flat
+        from torchrl_drs.diagnostics import head_saturation, passed_stage, warn_if_flat
 
         self.early_stop.end_window()
         self.early_stop.apply(self.discriminator)
@@ -326,8 +326,6 @@ class RewardLearning:
         if not bool(has.any()):
             return out
         window = window or {}
-        # passing stage k = reaching stage k + 1: reach_<stage names> in stage order, then success
-        passed = [key for key in window if key.startswith("train/reach_")] + ["train/success_rate"]
         device = self.buffers.device
         cuda = [device.index or 0] if device.type == "cuda" else []
         with torch.random.fork_rng(devices=cuda):  # a diagnostic: leaves the run's draws alone
@@ -337,8 +335,7 @@ class RewardLearning:
                 continue
             share = float(head_saturation(disc, failures[k])[k])
             out[f"disc/saturated_head{k}"] = share
-            reach = window.get(passed[k], float("nan")) if k < len(passed) else float("nan")
-            warn_if_flat(k, share, reach, "discriminator head", self._warned)
+            warn_if_flat(k, share, passed_stage(window, k), "discriminator head", self._warned)
         return out
 
     def checkpoint_components(self) -> dict[str, Any]:

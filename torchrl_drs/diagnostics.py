@@ -44,6 +44,7 @@ __all__ = [
     "head_logit_range",
     "head_saturation",
     "kendall_tau_with_time",
+    "passed_stage",
     "reward_rises",
     "warn_if_flat",
 ]
@@ -115,6 +116,21 @@ def head_saturation(
     mask = _stage_mask(stage, obs.shape[0], disc.n_stages, obs.device)
     saturated = (h < -1.0 + tol) & mask
     return saturated.sum(0).float() / mask.sum(0).float()  # 0 / 0 = NaN
+
+
+def passed_stage(window: Mapping[str, float], k: int) -> float:
+    """The share of a logging window's training episodes that passed stage ``k`` (NaN if not logged).
+
+    Passing stage ``k`` is reaching stage ``k + 1``: the window's ``train/reach_<name>``
+    entries in stage order, then ``train/success_rate`` for the last stage.
+
+    Examples:
+        >>> w = {"train/reach_grasped": 0.5, "train/success_rate": 0.1}
+        >>> passed_stage(w, 0), passed_stage(w, 1)
+        (0.5, 0.1)
+    """
+    passed = [key for key in window if key.startswith("train/reach_")] + ["train/success_rate"]
+    return window.get(passed[k], math.nan) if k < len(passed) else math.nan
 
 
 def warn_if_flat(k: int, share: float, passed: float, whose: str, warned: set[int]) -> None:
@@ -193,14 +209,12 @@ class FrozenRewardMonitor:
         shares = head_saturation(
             self.discriminator, rows["next", "observation"], rows["next", "stage"]
         )
-        # passing stage k = reaching stage k + 1: reach_<stage names> in stage order, then success
-        window = window or {}
-        passed = [key for key in window if key.startswith("train/reach_")] + ["train/success_rate"]
         out = {}
         for k, share in enumerate(shares.tolist()):
             out[f"reward/saturated_head{k}"] = share
-            reach = window.get(passed[k], float("nan")) if k < len(passed) else float("nan")
-            warn_if_flat(k, share, reach, "frozen reward head", self._warned)
+            warn_if_flat(
+                k, share, passed_stage(window or {}, k), "frozen reward head", self._warned
+            )
         return out
 
 
