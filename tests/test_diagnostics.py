@@ -228,3 +228,53 @@ def test_separability_of_the_point_familys_scripted_demos(capsys):
     with capsys.disabled():
         print(f"\n[point_pick_place] first-row separability, 20 demos vs 256 random: {sep:.3f}")
     assert 0.0 <= sep <= 1.0
+
+
+def test_the_learning_phase_warns_once_on_a_head_saturated_while_nothing_passed_its_stage(capsys):
+    from torchrl_drs import HeadEarlyStop, StageBuffers
+    from torchrl_drs.builders import RewardLearning
+
+    disc = StageDiscriminator(3, 1)
+    state = disc.state_dict()
+    state["bias2"][0] = -50.0  # tanh(D_0) = -1 everywhere
+    disc.load_state_dict(state)
+    disc.mark_all_trained()
+    learning = RewardLearning(
+        disc,
+        StageBuffers(1),
+        DiscriminatorLoss(disc),
+        torch.optim.Adam(disc.parameters()),
+        HeadEarlyStop(1, min_episodes=1),
+        batch_size=4,
+    )
+    learning.route(
+        TensorDict(
+            next=TensorDict(
+                observation=torch.randn(2, 2, 3),
+                stage=torch.tensor([[[0], [0]], [[0], [1]]]),
+                done=torch.tensor([[[False], [True]], [[False], [True]]]),
+                batch_size=[2, 2],
+            ),
+            batch_size=[2, 2],
+        )
+    )
+    nothing_passed = {"train/success_rate": 0.0}
+    assert learning.end_window(nothing_passed)["disc/saturated_head0"] == 1.0
+    assert (
+        "warning: discriminator head 0 is saturated: its reward term is at the floor on 100%"
+        in capsys.readouterr().err
+    )
+    learning.end_window(nothing_passed)
+    assert "saturated" not in capsys.readouterr().err  # once per head and run
+    fresh = RewardLearning(
+        StageDiscriminator(3, 1),
+        StageBuffers(1),
+        DiscriminatorLoss(disc),
+        torch.optim.Adam(disc.parameters()),
+        HeadEarlyStop(1, min_episodes=1),
+        batch_size=4,
+    )
+    fresh.buffers = learning.buffers
+    fresh.discriminator.mark_all_trained()
+    fresh.end_window({"train/success_rate": 0.5})
+    assert "saturated" not in capsys.readouterr().err
