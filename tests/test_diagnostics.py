@@ -266,15 +266,13 @@ def test_the_learning_phase_warns_once_on_a_head_saturated_while_nothing_passed_
     )
     learning.end_window(nothing_passed)
     assert "saturated" not in capsys.readouterr().err  # once per head and run
-    fresh = RewardLearning(
-        StageDiscriminator(3, 1),
-        StageBuffers(1),
+    passed = RewardLearning(
+        disc,
+        learning.buffers,
         DiscriminatorLoss(disc),
         torch.optim.Adam(disc.parameters()),
         HeadEarlyStop(1, min_episodes=1),
         batch_size=4,
     )
-    fresh.buffers = learning.buffers
-    fresh.discriminator.mark_all_trained()
-    fresh.end_window({"train/success_rate": 0.5})
-    assert "saturated" not in capsys.readouterr().err
+    assert passed.end_window({"train/success_rate": 0.5})["disc/saturated_head0"] == 1.0
+    assert "saturated" not in capsys.readouterr().err  # saturated, but episodes pass its stage

@@ -191,8 +191,12 @@ def test_a_buffer_saved_with_every_key_takes_the_trimmed_transitions_after_a_res
     old.dumps(tmp_path)
     resumed = _rb(capacity=100)
     resumed.loads(tmp_path)
-    keys = replay_keys(SACAgent(3, Bounded(-1.0, 1.0, shape=(2,)), hidden=8, depth=1).loss, resumed)
-    resumed.extend(_collector_batch(10).select(*keys, strict=False))
+    agent = SACAgent(3, Bounded(-1.0, 1.0, shape=(2,)), hidden=8, depth=1)
+    keys = replay_keys(agent.loss, resumed)
+    new = _collector_batch(10)
+    resumed.extend(new.select(*keys, strict=False))
     assert len(resumed) == 20
     assert torch.equal(resumed[:10]["observation"], full["observation"])
-    assert resumed[10:]["next", "observation"].shape == (10, 3)
+    for key in keys:
+        assert torch.equal(resumed[10:][key], new[key]), key
+    agent.update(resumed.sample())  # the update finds what it reads in the old and new rows

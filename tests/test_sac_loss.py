@@ -78,6 +78,7 @@ def test_a_training_run_is_torchrls_bitwise(monkeypatch, autocast):
     spec = Bounded(-1.0, 1.0, shape=(2,))
     kw = dict(hidden=32, depth=2, gamma=0.9, autocast=autocast)
     agent, twin = _agents(monkeypatch, 0, 6, spec, **kw)
+    assert agent.loss.direct_reason is None  # else both sides would run torchrl's forward
     for step in range(500):
         batch = _batch(32, 6, 2, step)
         for a in (agent, twin):
@@ -92,34 +93,88 @@ def test_a_training_run_is_torchrls_bitwise(monkeypatch, autocast):
     )  # it trained: alpha moved from its initial 1.0
 
 
-def test_other_configurations_fall_back_to_torchrls_forward(monkeypatch):
+def test_other_configurations_fall_back_to_torchrls_forward():
     torch.manual_seed(0)
-    agent = SACAgent(4, Bounded(-2.0, 2.0, shape=(2,)), hidden=16, depth=1)
-    assert agent.loss.direct_reason == "action bounds other than [-1, 1]"
+    wide = SACAgent(4, Bounded(-2.0, 2.0, shape=(2,)), hidden=16, depth=1)
+    assert wide.loss.direct_reason == "action bounds other than [-1, 1]"
+    agent = SACAgent(4, Bounded(-1.0, 1.0, shape=(2,)), hidden=16, depth=1)
     kwargs = dict(actor_network=agent.actor, qvalue_network=agent.qvalue, deactivate_vmap=True)
     smooth = DirectSACLoss(**kwargs)  # torchrl's default loss_function is smooth_l1
     assert smooth.direct_reason == "loss_function='smooth_l1' (direct path: 'l2')"
     vmapped = DirectSACLoss(**{**kwargs, "deactivate_vmap": False}, loss_function="l2")
     assert "vmap" in vmapped.direct_reason
-    stock = SACLoss(**kwargs)
-    stock.load_state_dict(smooth.state_dict())
-    batch = _batch(16, 4, 2, 0)
-    torch.manual_seed(0)
-    a = smooth(batch.clone())
-    torch.manual_seed(0)
-    b = stock(batch.clone())
-    assert torch.equal(a["loss_qvalue"], b["loss_qvalue"])
-    # a batch with priority weights takes torchrl's forward too (it weighs the losses)
+    # options changed after construction are seen at the next forward
+    changed = DirectSACLoss(**kwargs, loss_function="l2")
+    assert changed.direct_reason is None
+    changed.reduction = "sum"
+    assert changed.direct_reason == "reduction='sum' (direct path: 'mean')"
+    changed.reduction = "mean"
+    changed.set_keys(terminated="done")
+    assert changed.direct_reason.startswith("non-default tensor keys")
+
+
+class _HeadWithBuffer(torch.nn.Module):
+    def __init__(self) -> None:
+        super().__init__()
+        self.register_buffer("lo", torch.tensor(-5.0))
+
+    def forward(self, x):
+        loc, log_std = x.chunk(2, -1)
+        return loc, log_std.clamp_min(self.lo).exp()
+
+
+def test_a_head_with_buffers_takes_torchrls_forward_and_the_state_dict_stays_torchrls():
+    from tensordict.nn import TensorDictModule
+    from torchrl.modules import MLP, ProbabilisticActor, TanhNormal
+
+    spec = Bounded(-1.0, 1.0, shape=(2,))
+    net = torch.nn.Sequential(MLP(in_features=4, out_features=4, num_cells=[8]), _HeadWithBuffer())
+    actor = ProbabilisticActor(
+        TensorDictModule(net, in_keys=["observation"], out_keys=["loc", "scale"]),
+        in_keys=["loc", "scale"],
+        spec=spec,
+        distribution_class=TanhNormal,
+        distribution_kwargs={"low": spec.space.low, "high": spec.space.high, "tanh_loc": False},
+    )
+    agent = SACAgent(4, spec, hidden=8, depth=1)
+    kw = dict(
+        actor_network=actor, qvalue_network=agent.qvalue, loss_function="l2", deactivate_vmap=True
+    )
+    loss = DirectSACLoss(**kw)
+    assert "without parameters or buffers" in loss.direct_reason
+    assert set(loss.state_dict()) == set(SACLoss(**kw).state_dict())
+    ours = agent.loss  # a direct one: its state_dict is torchrl's too
+    assert ours.direct_reason is None
+    SACLoss(
+        actor_network=agent.actor,
+        qvalue_network=agent.qvalue,
+        loss_function="l2",
+        deactivate_vmap=True,
+        delay_qvalue=True,
+    ).load_state_dict(ours.state_dict())
+
+
+@pytest.mark.parametrize("case", ["priority_weight", "loss_mask", "no_terminated", "keywords"])
+def test_batches_torchrl_treats_specially_give_torchrls_numbers(monkeypatch, case):
+    """Weighted or masked batches, a batch without ``terminated``, keyword inputs: as torchrl."""
     ours, twin = _agents(monkeypatch, 0, 4, Bounded(-1.0, 1.0, shape=(2,)), hidden=16, depth=1)
-    weighted = _batch(16, 4, 2, 0)
-    weighted.set("priority_weight", torch.linspace(0.1, 2.0, 16))
+    batch = _batch(16, 4, 2, 0)
+    if case == "priority_weight":
+        batch.set("priority_weight", torch.linspace(0.1, 2.0, 16))
+    elif case == "loss_mask":
+        batch.set("shifted_valid", torch.arange(16) % 3 != 0)
+    elif case == "no_terminated":
+        batch.set(("next", "done"), torch.arange(16).unsqueeze(-1) % 4 == 0)
+        del batch["next", "terminated"]
     results = []
-    for loss, td in (
-        (ours.loss, weighted),
-        (twin.loss, weighted),
-        (ours.loss, _batch(16, 4, 2, 0)),
-    ):
+    for loss, td in ((ours.loss, batch), (twin.loss, batch), (ours.loss, _batch(16, 4, 2, 0))):
         torch.manual_seed(0)
-        results.append(loss(td.clone())["loss_qvalue"])
+        if case == "keywords":
+            flat = {k if isinstance(k, str) else "_".join(k): v for k, v in td.items(True, True)}
+            out = loss(**flat)
+            results.append(out[list(loss.out_keys).index("loss_qvalue")])
+        else:
+            results.append(loss(td.clone())["loss_qvalue"])
     assert torch.equal(results[0], results[1])
-    assert not torch.equal(results[0], results[2])
+    if case != "keywords":
+        assert not torch.equal(results[0], results[2])

@@ -364,7 +364,8 @@ def make_reward_monitor(
     """
     from torchrl_drs.diagnostics import FrozenRewardMonitor
 
-    if cfg.phase != "reuse" or cfg.reward.formulation not in ("drs", "sum_tanh"):
+    # drs only: sum_tanh adds every head at every state, so a head's floor is not a flat reward
+    if cfg.phase != "reuse" or cfg.reward.formulation != "drs":
         return None
     if not isinstance(reward, StageDiscriminator):
         return None

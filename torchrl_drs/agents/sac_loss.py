@@ -32,6 +32,7 @@ from torchrl.objectives.value import TD0Estimator
 __all__ = ["DirectSACLoss"]
 
 _LOG_SQRT_2PI = math.log(math.sqrt(2 * math.pi))
+_DEFAULT_TD0_KEYS = TD0Estimator._AcceptedKeys()
 _LOG_2 = math.log(2.0)
 
 #: One MLP layer: the (weight, bias) keys of a Linear in a parameter TensorDict, or an activation.
@@ -73,16 +74,19 @@ class DirectSACLoss(SACLoss):
     Takes exactly ``SACLoss``'s arguments. When the actor is a
     :class:`~torchrl.modules.ProbabilisticActor` over
     ``TensorDictModule(nn.Sequential(MLP, head), in_keys=["observation"],
-    out_keys=["loc", "scale"])`` with an unbounded-free :class:`TanhNormal` on
-    ``[-1, 1]`` (``tanh_loc=False``), the critic a
-    :class:`~torchrl.modules.ValueOperator` over a Linear/ReLU MLP of
+    out_keys=["loc", "scale"])`` (MLPs of Linear layers and ReLU or Tanh, a head
+    without parameters or buffers) with a :class:`TanhNormal` on ``[-1, 1]``
+    (``tanh_loc=False``, default options), the critic a
+    :class:`~torchrl.modules.ValueOperator` over such an MLP of
     ``["observation", "action"]``, and the loss is SAC v2 with ``loss_function="l2"``,
-    a TD(0) value estimator, ``reduction="mean"``, ``skip_done_states=False`` and a
-    critic loop (``deactivate_vmap=True``), its forward gives bitwise the losses,
-    gradients, ``alpha`` and ``entropy`` of ``SACLoss.forward`` (and writes the same
-    ``td_error`` priority), with the random draws in the same order. Otherwise, or for
-    a batch that carries priority weights or ``steps_to_next_obs``, it is
-    ``SACLoss.forward``. :attr:`direct_reason` is ``None`` when the direct path is
+    a TD(0) value estimator, default keys, ``reduction="mean"``,
+    ``skip_done_states=False``, no alpha bounds and a critic loop
+    (``deactivate_vmap=True``), its forward gives bitwise the losses, gradients,
+    ``alpha`` and ``entropy`` of ``SACLoss.forward`` (and writes the same ``td_error``
+    priority), with the random draws in the same order; unlike torchrl's, it leaves no
+    ``loc`` / ``scale`` entries in the input batch. Otherwise, for a batch that carries
+    priority weights, a loss mask or ``steps_to_next_obs``, and for keyword inputs, it
+    is ``SACLoss.forward``. :attr:`direct_reason` is ``None`` when the direct path is
     used, else the first condition that failed.
 
     Examples:
@@ -121,25 +125,21 @@ class DirectSACLoss(SACLoss):
 
     def __init__(self, *args, **kwargs) -> None:
         super().__init__(*args, **kwargs)
-        self._actor_head: nn.Module | None = None
+        self.__dict__["_actor_head"] = None
         self._actor_layers: list[_Layer] = []
         self._critic_layers: list[_Layer] = []
         self._static_reason = self._direct_setup()
 
     @property
     def direct_reason(self) -> str | None:
-        """``None`` when :meth:`forward` takes the direct path, else why it is torchrl's forward."""
+        """``None`` when :meth:`forward` takes the direct path, else why it is torchrl's forward.
+
+        The networks are judged once, at construction; the options a user may still
+        change (``set_keys``, ``reduction``, ``loss_function``, the value estimator...)
+        are judged here, at every forward.
+        """
         if self._static_reason is not None:
             return self._static_reason
-        estimator = self.value_estimator  # torchrl builds its default (TD0) on first use
-        if type(estimator) is not TD0Estimator or estimator.average_rewards:
-            return f"value estimator {type(estimator).__name__} (direct path: TD0, no reward averaging)"
-        return None
-
-    def _direct_setup(self) -> str | None:
-        """Checks the construction-time conditions of the direct path; the first that fails, or None."""
-        if self._version != 2:
-            return "SAC v1 (a value network)"
         if self.loss_function != "l2":
             return f"loss_function={self.loss_function!r} (direct path: 'l2')"
         if self.reduction != "mean":
@@ -150,10 +150,19 @@ class DirectSACLoss(SACLoss):
             return "the critics run under vmap (direct path: deactivate_vmap=True)"
         if self.min_log_alpha is not None or self.max_log_alpha is not None:
             return "a clamped alpha (min_alpha/max_alpha)"
-        keys = self.tensor_keys
-        defaults = self._AcceptedKeys()
-        if keys != defaults:
-            return f"non-default tensor keys {keys}"
+        if self.tensor_keys != self._AcceptedKeys():
+            return f"non-default tensor keys {self.tensor_keys}"
+        estimator = self.value_estimator  # torchrl builds its default (TD0) on first use
+        if type(estimator) is not TD0Estimator or estimator.average_rewards:
+            return f"value estimator {type(estimator).__name__} (direct path: TD0, no reward averaging)"
+        if estimator.tensor_keys != _DEFAULT_TD0_KEYS:
+            return f"value estimator keys {estimator.tensor_keys}"
+        return None
+
+    def _direct_setup(self) -> str | None:
+        """Checks the networks for the direct path; the first condition that fails, or None."""
+        if self._version != 2:
+            return "SAC v1 (a value network)"
         actor = self.actor_network
         if len(actor.module) != 2 or not isinstance(actor.module[0], TensorDictModule):
             return "the actor is not ProbabilisticActor(TensorDictModule, distribution)"
@@ -174,8 +183,13 @@ class DirectSACLoss(SACLoss):
         ):
             return "action bounds other than [-1, 1]"
         net = params_module.module
-        if not isinstance(net, nn.Sequential) or len(net) != 2 or list(net[1].parameters()):
-            return "the actor's network is not nn.Sequential(MLP, parameter-free head)"
+        if (
+            not isinstance(net, nn.Sequential)
+            or len(net) != 2
+            or list(net[1].parameters())
+            or list(net[1].buffers())
+        ):
+            return "the actor's network is not nn.Sequential(MLP, a head without parameters or buffers)"
         actor_layers = _mlp_layers(net[0], ("module", "0", "module", "0"))
         if isinstance(actor_layers, str):
             return f"actor MLP: {actor_layers}"
@@ -201,11 +215,9 @@ class DirectSACLoss(SACLoss):
             ]
             if missing:  # a layout this class does not know: torchrl's forward is right for it
                 return f"parameters {missing} not in the loss's parameter TensorDict"
-        self._actor_head, self._actor_layers, self._critic_layers = (
-            net[1],
-            actor_layers,
-            critic_layers,
-        )
+        # not a submodule of the loss (its state_dict stays torchrl's), as torchrl keeps its networks
+        self.__dict__["_actor_head"] = net[1]
+        self._actor_layers, self._critic_layers = actor_layers, critic_layers
         return None
 
     @staticmethod
@@ -242,12 +254,16 @@ class DirectSACLoss(SACLoss):
         log_det = 2.0 * (_LOG_2 - preimage - F.softplus(-2.0 * preimage))
         return action, log_prob - log_det.sum(-1)
 
-    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+    def forward(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         """SAC v2 losses; see the class docstring for when this is torchrl's forward."""
+        if tensordict is None:  # keyword inputs: torchrl's dispatch handles them
+            return super().forward(**kwargs)
         if (
             self.direct_reason is not None
             or self._maybe_get_priority_weight(tensordict) is not None
             or "steps_to_next_obs" in tensordict.keys()
+            # torchrl's reduction masks the losses with these when present
+            or any(key in tensordict.keys(True) for key in self._loss_mask_keys())
         ):
             return super().forward(tensordict)
         obs, action = tensordict.get("observation"), tensordict.get("action")
@@ -261,7 +277,8 @@ class DirectSACLoss(SACLoss):
             )
             next_value = (next_q - alpha * next_log_prob.unsqueeze(-1)).min(0)[0]
             gamma = self.value_estimator.gamma
-            not_terminated = (~nxt.get("terminated")).int()
+            # TD0Estimator: terminated, or done when the batch has no terminated entry
+            not_terminated = (~nxt.get("terminated", nxt.get("done"))).int()
             target = (nxt.get("reward") + gamma * not_terminated * next_value).squeeze(-1)
         pred = self._critics(self.qvalue_network_params, obs, action).squeeze(-1)
         loss_qvalue = F.mse_loss(pred, target.expand_as(pred), reduction="none").sum(0).mean()
