@@ -313,7 +313,12 @@ class RewardLearning:
         ``train/reach_*``) passed its stage, a one-line warning says what that means,
         once per head and run.
         """
-        from torchrl_drs.diagnostics import head_saturation, passed_stage, warn_if_flat
+        from torchrl_drs.diagnostics import (
+            head_saturation,
+            passed_stage,
+            run_draws_kept,
+            warn_if_flat,
+        )
 
         self.early_stop.end_window()
         self.early_stop.apply(self.discriminator)
@@ -326,9 +331,7 @@ class RewardLearning:
         if not bool(has.any()):
             return out
         window = window or {}
-        device = self.buffers.device
-        cuda = [device.index or 0] if device.type == "cuda" else []
-        with torch.random.fork_rng(devices=cuda):  # a diagnostic: leaves the run's draws alone
+        with run_draws_kept(self.buffers.device):
             failures = self.buffers.sample(256)["failure", "observation"]
         for k in range(n):
             if not bool(has[k]):

@@ -23,6 +23,7 @@ together for a reward artifact.
 
 from __future__ import annotations
 
+import contextlib
 import math
 import sys
 from collections.abc import Mapping, Sequence
@@ -46,6 +47,7 @@ __all__ = [
     "kendall_tau_with_time",
     "passed_stage",
     "reward_rises",
+    "run_draws_kept",
     "warn_if_flat",
 ]
 
@@ -116,6 +118,22 @@ def head_saturation(
     mask = _stage_mask(stage, obs.shape[0], disc.n_stages, obs.device)
     saturated = (h < -1.0 + tol) & mask
     return saturated.sum(0).float() / mask.sum(0).float()  # 0 / 0 = NaN
+
+
+def run_draws_kept(device: torch.device) -> contextlib.AbstractContextManager:
+    """A context whose random draws leave the run's (CPU and ``device``'s) RNG states as they were.
+
+    For diagnostics that sample inside a seeded run: a seeded run gives the same
+    numbers with or without them.
+
+    Examples:
+        >>> _ = torch.manual_seed(0)
+        >>> with run_draws_kept(torch.device("cpu")):
+        ...     _ = torch.rand(3)
+        >>> torch.equal(torch.rand(1), torch.manual_seed(0) and torch.rand(1))
+        True
+    """
+    return torch.random.fork_rng(devices=[device.index or 0] if device.type == "cuda" else [])
 
 
 def passed_stage(window: Mapping[str, float], k: int) -> float:
@@ -202,9 +220,7 @@ class FrozenRewardMonitor:
         size = len(storage)
         if size == 0:
             return {}
-        device = self.discriminator.device
-        cuda = [device.index or 0] if device.type == "cuda" else []
-        with torch.random.fork_rng(devices=cuda):  # a diagnostic: leaves the run's draws alone
+        with run_draws_kept(self.discriminator.device):
             rows = storage.get(torch.randint(size, (min(self.n, size),)))
         shares = head_saturation(
             self.discriminator, rows["next", "observation"], rows["next", "stage"]
