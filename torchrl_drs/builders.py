@@ -34,12 +34,13 @@ from torchrl_drs.agents import Agent
 from torchrl_drs.artifact import check_compatible, load_reward, save_reward
 from torchrl_drs.buffers import DEFAULT_CAPACITY, StageBuffers
 from torchrl_drs.config import LEARNED, config_error
+from torchrl_drs.demo_replay import DemoMixedReplay, demo_batch_size, make_demo_replay
 from torchrl_drs.early_stop import HeadEarlyStop
 from torchrl_drs.envs.family import get_family
 from torchrl_drs.metrics import Evaluation
 from torchrl_drs.modules import StageDiscriminator
 from torchrl_drs.objectives import DiscriminatorLoss, NonFiniteSkip, discriminator_step
-from torchrl_drs.replay import FilledRowsCheckpointer
+from torchrl_drs.replay import FilledRowsCheckpointer, replay_keys
 from torchrl_drs.reward import StageRewardTransform
 from torchrl_drs.rundir import MANIFEST, check_disk_space, tensor_bytes, write_manifest
 from torchrl_drs.stages import StageIndicatorTransform
@@ -495,18 +496,69 @@ def make_replay_buffer(
         >>> type(rb.transform[0]).__name__
         'StageRewardTransform'
     """
+    batch_size = cfg.algo.replay.batch_size  # less the demo rows of algo.demo_ratio
     rb = ReplayBuffer(
         storage=LazyTensorStorage(replay_capacity(cfg, resume_path), device=device),
-        batch_size=cfg.algo.replay.batch_size,
+        batch_size=batch_size - demo_batch_size(batch_size, cfg.algo.get("demo_ratio", 0.0)),
         checkpointer=FilledRowsCheckpointer(),  # torchrl's writes the whole capacity
     )
-    if reward is not None and cfg.reward.formulation == "gail_stages":  # gail.py hook
+    transform = make_reward_transform(cfg, reward)
+    if transform is not None:
+        rb.append_transform(transform)
+    return rb
+
+
+def make_reward_transform(cfg: DictConfig, reward: StageDiscriminator | None) -> Any:
+    """The replay buffer's sample-time reward over ``reward``; ``None`` for the env's own reward.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"reward": {"formulation": "semi_sparse"}})
+        >>> type(make_reward_transform(cfg, StageDiscriminator(3, 1))).__name__
+        'StageRewardTransform'
+    """
+    if reward is None:
+        return None
+    if cfg.reward.formulation == "gail_stages":  # gail.py hook
         from torchrl_drs.gail import GAILStageRewardTransform
 
-        rb.append_transform(GAILStageRewardTransform(reward, weight=cfg.reward.weight))
-    elif reward is not None:
-        rb.append_transform(StageRewardTransform(reward, formulation=cfg.reward.formulation))
-    return rb
+        return GAILStageRewardTransform(reward, weight=cfg.reward.weight)
+    return StageRewardTransform(reward, formulation=cfg.reward.formulation)
+
+
+def make_demo_sampling(
+    cfg: DictConfig,
+    env: EnvBase,
+    agent: Agent,
+    replay_buffer: ReplayBuffer,
+    reward: StageDiscriminator | None,
+) -> ReplayBuffer | DemoMixedReplay:
+    """What the updates sample from: ``replay_buffer``, or with ``algo.demo_ratio > 0`` a :class:`~torchrl_drs.demo_replay.DemoMixedReplay` of it and ``cfg.demos``.
+
+    The demos are read from their file at every start, a resumed run's included
+    (they are not in the run checkpoint: the file is the record).
+
+    Examples:
+        >>> make_demo_sampling(cfg, env, agent, rb, reward) is rb  # algo.demo_ratio=0  # doctest: +SKIP
+        True
+    """
+    batch_size, ratio = cfg.algo.replay.batch_size, cfg.algo.get("demo_ratio", 0.0)
+    if not ratio:
+        return replay_buffer
+    mixed = make_demo_replay(
+        load_demos(cfg, observation_dim(env)),
+        env,
+        replay_buffer,
+        replay_keys(getattr(agent, "loss", None), replay_buffer),
+        make_reward_transform(cfg, reward),
+        batch_size=demo_batch_size(batch_size, ratio),
+        success_key=cfg.task.get("success_key", "success"),
+    )
+    print(
+        f"[drs] {len(mixed.demo_buffer)} demo transitions -> the agent's replay "
+        f"({mixed.demo_buffer.batch_size} of {batch_size} rows per update, algo.demo_ratio={ratio})"
+    )
+    return mixed
 
 
 # ----------------------------------------------------------------------- checkpoint

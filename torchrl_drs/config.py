@@ -164,6 +164,30 @@ def _check_algo(cfg: DictConfig) -> None:
     v = collector.get("learning_starts")
     if not isinstance(v, int) or v < 0:
         raise config_error("algo.collector.learning_starts", v, "an integer >= 0")
+    v = cfg.algo.get("demo_ratio", 0.0)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v < 1:
+        raise config_error(
+            "algo.demo_ratio",
+            v,
+            "a number in [0, 1): the share of each batch drawn from the demos",
+            "0 (the default, the paper's DrS) trains the agent on its own transitions only; "
+            "RLPD uses 0.5.",
+        )
+    if v and not cfg.get("demos"):
+        raise config_error(
+            "demos",
+            cfg.get("demos"),
+            f"a demo file, since algo.demo_ratio={v}",
+            "Pass demos=<file> (drs-demos writes them) or set algo.demo_ratio=0.",
+        )
+    if v and cfg.reward.get("formulation") is None:
+        raise config_error(
+            "algo.demo_ratio",
+            v,
+            "0 with the env's own reward (reward.formulation: null)",
+            "Demo rows get the agent's reward at sample time, and the env's own reward is "
+            "not recomputed there. Use a stage reward (e.g. reward=drs) or algo.demo_ratio=0.",
+        )
     v = cfg.algo.get("eps_fraction")
     if v is not None and (not isinstance(v, (int, float)) or not 0 < v <= 1):
         raise config_error(

@@ -42,6 +42,7 @@ from torchrl_drs.builders import (
     RewardLearning,
     make_checkpointer,
     make_collector,
+    make_demo_sampling,
     make_env,
     make_evaluation,
     make_replay_buffer,
@@ -55,6 +56,7 @@ from torchrl_drs.builders import (
     updates_per_round,
 )
 from torchrl_drs.config import ConfigError, validate_config
+from torchrl_drs.demo_replay import DemoMixedReplay
 from torchrl_drs.metrics import (
     PHASES,
     EpisodeTracker,
@@ -183,7 +185,7 @@ def store_batch(
 
 def update_round(
     agent: Agent,
-    replay_buffer: ReplayBuffer,
+    replay_buffer: ReplayBuffer | DemoMixedReplay,
     n_updates: int,
     state: RunState,
     window: LoggingWindow,
@@ -229,7 +231,12 @@ def update_round(
                     " Lower the learning rates or check the rewards.",
                 ) from err
         state.updates += 1
-        window.add("train/sampled_reward", sample["next", "reward"].mean())  # read per window
+        reward = sample["next", "reward"]  # read per window
+        if isinstance(replay_buffer, DemoMixedReplay):  # the agent's rows, then the demos'
+            n_demo = replay_buffer.demo_buffer.batch_size
+            window.add("train/sampled_reward_demo", reward[-n_demo:].mean())
+            reward = reward[:-n_demo]
+        window.add("train/sampled_reward", reward.mean())
         if learning is not None:
             with timeit("disc_step"):
                 try:
@@ -478,6 +485,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume_path: Path | None) -> dict[str
         cfg, run_dir / "checkpoints", agent, replay_buffer, state, learning, resume_path
     )
     restore_or_load_demos(cfg, checkpointer, state, env, learning, device)
+    sampling = make_demo_sampling(cfg, env, agent, replay_buffer, reward)  # algo.demo_ratio
     metrics_csv = MetricsCSV(
         run_dir / "metrics.csv", resume_step=state.step if resume_path else None
     )
@@ -495,7 +503,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume_path: Path | None) -> dict[str
             for batch in timed("collect", collector) if state.step < cfg.total_steps else ():
                 store_batch(batch, state, agent, replay_buffer, window, learning)
                 if state.step >= cfg.algo.collector.learning_starts:
-                    update_round(agent, replay_buffer, n_updates, state, window, learning)
+                    update_round(agent, sampling, n_updates, state, window, learning)
                 collector.update_policy_weights_()
                 bar.update(batch.numel())
                 if state.step >= state.next_log:

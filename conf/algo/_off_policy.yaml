@@ -11,5 +11,6 @@ collector:
 replay:
   buffer_size: null      # rows; null = total_steps (unbounded)
   batch_size: ???        # transitions per agent update
+demo_ratio: 0.0          # share of each batch drawn from the demos (RLPD-style; not DrS: off)
 utd: ???                 # agent updates per env step: train_every * utd per round
 sized_for: cpu           # cpu | gpu: the hardware this configuration is sized for (a note at start if not)
