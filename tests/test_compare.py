@@ -88,6 +88,19 @@ def test_rerun_of_a_finished_sweep_skips_its_runs_and_reports_the_same(nav_sweep
     assert json.loads((sweep / "rows.json").read_text()) == before
 
 
+def test_report_of_a_sweep_without_a_baseline_says_there_is_no_comparison(nav_sweep, tmp_path):
+    import shutil
+
+    from torchrl_drs.cli import compare_report
+
+    sweep, _ = nav_sweep
+    shutil.copytree(sweep / "drs-seed0", tmp_path / "drs-seed0")  # the learned reward's job only
+    compare_report([str(tmp_path)])
+    results = (tmp_path / "results.md").read_text()
+    assert "| drs | " in results and "drs vs " not in results
+    assert "no comparison: the sweep has no baseline reward" in results
+
+
 def test_point_pick_place_sweep_with_both_variants(tmp_path):
     """3 stages and one stage, demos, reuse on test and train; the report's per-stage reach columns."""
     drs_compare(

@@ -462,6 +462,12 @@ def write_report(
         lines += metric_table(curves, thresholds, reach if keys[:-1] else None)
         lines += ["", "Effect:", ""]
         mine = [r for r in learned if r in names]
+        if not mine or len(mine) == len(names):
+            lines.append(
+                "- no comparison: the sweep has "
+                + ("no learned reward" if not mine else "no baseline reward")
+                + " (list one in `rewards=`, e.g. `rewards=drs,sparse`)"
+            )
         margin = float(first.get("effect_margin", 0.1))
         finals = {r: [c[1][-1] for c in curves[r]] for r in names}
         lines += effect_lines(finals, seeds, mine, "final success", margin)
