@@ -66,6 +66,10 @@ def test_navigation_sweep_learns_reuses_and_reports(nav_sweep):
     command = next(line.strip() for line in results.splitlines() if "drs-compare " in line)
     assert set(command.split()[1:]) == set(NAV_TINY)  # the exact command (hydra.* first)
     assert "| drs | " in out and "# Comparison on the navigation family" in out  # printed too
+    from torchrl_drs.comparison import git_commit
+
+    job = json.loads((sweep / "drs-seed0" / "job.json").read_text())
+    assert job["commit"] == git_commit() and f"Measured at commit {job['commit']};" in results
     for png in ("curves_test.png", "reward_drs_seed0_map.png", "reward_drs_seed0_test.png"):
         assert (sweep / png).stat().st_size > 1000, png
     disc, meta = load_reward(sweep / "drs-seed0" / "learn" / "reward.pt")
@@ -95,10 +99,15 @@ def test_report_of_a_sweep_without_a_baseline_says_there_is_no_comparison(nav_sw
 
     sweep, _ = nav_sweep
     shutil.copytree(sweep / "drs-seed0", tmp_path / "drs-seed0")  # the learned reward's job only
+    job_file = tmp_path / "drs-seed0" / "job.json"
+    job = json.loads(job_file.read_text())
+    job["commit"] = "0123456789ab"  # a job run at another commit than the report's code
+    job_file.write_text(json.dumps(job))
     compare_report([str(tmp_path)])
     results = (tmp_path / "results.md").read_text()
     assert "| drs | " in results and "drs vs " not in results
     assert "no comparison: the sweep has no baseline reward" in results
+    assert "Measured at commit 0123456789ab;" in results  # the job's commit, not the report's
 
 
 def test_point_pick_place_sweep_with_both_variants(tmp_path):

@@ -31,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import json
 import signal
+import subprocess
 import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -45,6 +46,7 @@ __all__ = [
     "RunStopped",
     "compose_phase",
     "forward_stop_signal",
+    "git_commit",
     "phase_overrides",
     "reuse_dir",
     "run_comparison_job",
@@ -61,6 +63,30 @@ LEARN_DIR = "learn"
 
 class RunStopped(RuntimeError):
     """A phase stopped before its budget (a stop signal); its checkpoint is on disk."""
+
+
+def git_commit(path: str | Path | None = None) -> str:
+    """The commit of the repository holding ``path`` (default: this package), ``+dirty`` if modified.
+
+    Examples:
+        >>> git_commit("/") in ("unknown",) or len(git_commit("/")) >= 7
+        True
+    """
+    import torchrl_drs
+
+    where = Path(path) if path is not None else Path(torchrl_drs.__file__).resolve().parent
+
+    def git(*args: str) -> str:
+        return subprocess.run(
+            ["git", "-C", str(where), *args], capture_output=True, text=True, check=True
+        ).stdout.strip()
+
+    try:
+        sha = git("rev-parse", "--short=12", "HEAD")
+        dirty = git("status", "--porcelain", "--untracked-files=no")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+    return sha + ("+dirty" if dirty else "")
 
 
 def reuse_dir(variant: str) -> str:
@@ -414,6 +440,7 @@ def _run_job(cfg: DictConfig, job_dir: str | Path | None) -> dict[str, float]:
         "tasks": {v: _task(cfg, v) for v in {"train", *variants}},
         "config": OmegaConf.to_container(cfg, resolve=True),
         "demos": None,
+        "commit": git_commit(),  # what the report says the job was measured at
     }
     out: dict[str, float] = {}
     reward_override: list[str] = []

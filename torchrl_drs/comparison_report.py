@@ -32,7 +32,6 @@ import csv
 import json
 import math
 import shutil
-import subprocess
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -40,7 +39,7 @@ from typing import Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
-from torchrl_drs.comparison import JOB_FILE, LEARN_DIR, compose_phase, reuse_dir
+from torchrl_drs.comparison import JOB_FILE, LEARN_DIR, compose_phase, git_commit, reuse_dir
 
 __all__ = [
     "REWARD_PICTURES",
@@ -50,6 +49,7 @@ __all__ = [
     "effect_lines",
     "fingerprint",
     "git_commit",
+    "measured_at",
     "metric_table",
     "plot_curves",
     "plot_navigation_reward_map",
@@ -346,28 +346,26 @@ def _reward_pictures(job: dict[str, Any], out: Path, episodes: int) -> list[Path
 
 
 # --------------------------------------------------------------------- the report
-def git_commit(path: str | Path | None = None) -> str:
-    """The commit of the repository holding ``path`` (default: this package), ``+dirty`` if modified.
+def measured_at(jobs: Sequence[Mapping[str, Any]]) -> str:
+    """Which commit the jobs ran at, as each job recorded it (``job.json``'s ``commit``), not the code writing the report.
 
     Examples:
-        >>> git_commit("/") in ("unknown",) or len(git_commit("/")) >= 7
-        True
+        >>> measured_at([{"commit": "abc"}, {"commit": "abc"}])
+        'Measured at commit abc'
+        >>> measured_at([{"commit": "abc"}, {"commit": "def"}, {}])
+        'Measured at commits abc, def and an unrecorded one (the jobs differ: see each job.json)'
     """
-    import torchrl_drs
-
-    where = Path(path) if path is not None else Path(torchrl_drs.__file__).resolve().parent
-
-    def git(*args: str) -> str:
-        return subprocess.run(
-            ["git", "-C", str(where), *args], capture_output=True, text=True, check=True
-        ).stdout.strip()
-
-    try:
-        sha = git("rev-parse", "--short=12", "HEAD")
-        dirty = git("status", "--porcelain", "--untracked-files=no")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-    return sha + ("+dirty" if dirty else "")
+    commits = sorted({j["commit"] for j in jobs if j.get("commit")})
+    unrecorded = any(not j.get("commit") for j in jobs)
+    if not commits:
+        return (
+            "The jobs do not record the commit they ran at (job.json files from before it "
+            f"was recorded); this report was written at commit {git_commit()}"
+        )
+    if len(commits) == 1 and not unrecorded:
+        return f"Measured at commit {commits[0]}"
+    listed = ", ".join(commits) + (" and an unrecorded one" if unrecorded else "")
+    return f"Measured at commits {listed} (the jobs differ: see each job.json)"
 
 
 def write_report(
@@ -425,7 +423,7 @@ def write_report(
         else ""
     )
     lines += [
-        f"Measured at commit {git_commit()}; {len(seeds)} seed{'s' if len(seeds) != 1 else ''} "
+        f"{measured_at(jobs)}; {len(seeds)} seed{'s' if len(seeds) != 1 else ''} "
         f"({', '.join(map(str, seeds))}); agent `algo={first['agent']}` for every reward; "
         f"{learning}reuse {first['reuse']['steps']} env steps per variant with a fresh "
         f"agent; greedy evaluation on {first['eval']['episodes']} episodes every "
