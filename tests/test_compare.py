@@ -114,7 +114,8 @@ def test_point_pick_place_sweep_with_both_variants(tmp_path):
     """3 stages and one stage, demos, reuse on test and train; the report's per-stage reach columns."""
     drs_compare(
         *("learn.steps=14000", "reuse.steps=3000", "eval.every=1000", "eval.episodes=8"),
-        *("log_every=2000", "demos.count=4", "rewards=drs,one_stage,stage_offset", "seed=0"),
+        *("log_every=2000", "demos.count=4", "rewards=drs,one_stage,gail_stages,stage_offset"),
+        "seed=0",
         *("variants=[test,train]", "inspect_episodes=4", f"hydra.sweep.dir={tmp_path}"),
     )
     results = (tmp_path / "results.md").read_text()
@@ -144,6 +145,7 @@ def test_point_pick_place_sweep_with_both_variants(tmp_path):
     assert meta["n_stages"] == 1
     assert "| one_stage | " in results and "| n/a | n/a |" in results  # no stage reach
     assert "drs vs one_stage" not in results  # both learned: each is compared with baselines
+    assert "Learned reward `gail_stages`: no pictures (its formulation is not drawn)." in results
     for run in ("drs-seed0/reuse-test", "drs-seed0/reuse-train", "stage_offset-seed0/reuse-test"):
         assert (tmp_path / run / "done.json").is_file(), run
 

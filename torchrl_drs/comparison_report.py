@@ -516,12 +516,15 @@ def write_report(
             pics = _reward_pictures(job, sweep_dir, int(first.get("inspect_episodes", 16)))
             written += pics
             along = "demo and random-policy" if job.get("demos") else "random-policy"
+            pngs = [f"![{p.stem}]({p.name})" for p in pics if p.suffix == ".png"]
             lines += [
-                f"Learned reward `{name}` (seed {job['seed']}) along {along} episodes, per stage:",
+                f"Learned reward `{name}` (seed {job['seed']}) along {along} episodes, per stage:"
+                if pngs
+                else f"Learned reward `{name}`: no pictures (its formulation is not drawn).",
+                "",
+                *pngs,
                 "",
             ]
-            lines += [f"![{p.stem}]({p.name})" for p in pics if p.suffix == ".png"]
-            lines.append("")
     results = sweep_dir / "results.md"
     results.write_text("\n".join(lines) + "\n")
     (sweep_dir / "rows.json").write_text(json.dumps(rows, indent=1))
