@@ -193,8 +193,10 @@ def update_round(
 ) -> None:
     """One training round: ``n_updates`` agent updates, each followed by a discriminator step when learning.
 
-    Records in ``window`` the sampled (training) reward of every update, the active
-    heads' accuracies of every discriminator step and the last update's
+    ``replay_buffer`` is the agent's buffer or, with ``algo.demo_ratio``, a
+    :class:`~torchrl_drs.demo_replay.DemoMixedReplay` over it. Records in ``window``
+    the sampled (training) reward of every update (the agent's rows; the demo rows'
+    as ``train/sampled_reward_demo``), the active heads' accuracies of every discriminator step and the last update's
     :data:`LOSS_KEYS`. Timed as the ``replay_sample``, ``agent_update`` and
     ``disc_step`` phases. Raises :class:`NonFiniteError` on a non-finite loss: no step
     is taken on one (an agent with ``check_finite``, and the discriminator, skip it on
