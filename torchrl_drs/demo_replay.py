@@ -83,9 +83,8 @@ def demo_transitions(
         ["('next', 'done')", 'action', 'observation']
     """
     fake = env.fake_tensordict().reshape(-1)[:1]
-    wanted = (
-        list(keys) if keys is not None else list(fake.keys(include_nested=True, leaves_only=True))
-    )
+    written = set(fake.keys(include_nested=True, leaves_only=True))  # what the env writes
+    wanted = list(keys) if keys is not None else list(written)
     if demos.batch_dims == 0:  # e.g. a .pt file of a dict: one row per transition
         demos = demos.clone(recurse=False).auto_batch_size_(batch_dims=1)
     n = demos.shape[0]
@@ -105,7 +104,7 @@ def demo_transitions(
         }
     out = TensorDict(batch_size=[n])
     for key in wanted:
-        if key not in fake.keys(include_nested=True):
+        if key not in written:
             continue  # the env does not write it (store_batch skips it too)
         like = fake.get(key)
         value = demos.get(key, None)
