@@ -90,6 +90,15 @@ def test_rerun_of_a_finished_sweep_skips_its_runs_and_reports_the_same(nav_sweep
     out = drs_compare(*NAV_TINY, f"hydra.sweep.dir={sweep}", "pictures=false")
     assert out.count("finished earlier: skipped") == 4  # 1 learning + 3 reuse runs
     assert json.loads((sweep / "rows.json").read_text()) == before
+    # the report's time is the runs' (from their done.json), not the skipping rerun's
+    from torchrl_drs.comparison_report import read_jobs, runs_wall_s
+
+    walls = [json.loads(p.read_text())["wall_s"] for p in sweep.glob("*/*/done.json")]
+    assert len(walls) == 4 and runs_wall_s(read_jobs(sweep)) == pytest.approx(sum(walls))
+    line = next(
+        x for x in (sweep / "results.md").read_text().splitlines() if x.startswith("Command")
+    )
+    assert f"the runs {sum(walls) / 60:.1f} min in all" in line and "this invocation" in line
 
 
 def test_report_of_a_sweep_without_a_baseline_says_there_is_no_comparison(nav_sweep, tmp_path):

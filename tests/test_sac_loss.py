@@ -113,6 +113,30 @@ def test_other_configurations_fall_back_to_torchrls_forward():
     assert changed.direct_reason.startswith("non-default tensor keys")
 
 
+def test_the_fallback_computes_torchrls_loss():
+    """A configuration outside the direct path (smooth_l1) gives torchrl's own losses, not the l2 ones."""
+    torch.manual_seed(0)
+    agent = SACAgent(4, Bounded(-1.0, 1.0, shape=(2,)), hidden=16, depth=1)
+    kwargs = dict(actor_network=agent.actor, qvalue_network=agent.qvalue, deactivate_vmap=True)
+    torch.manual_seed(1)
+    ours = DirectSACLoss(**kwargs, loss_function="smooth_l1")
+    torch.manual_seed(1)
+    stock = SACLoss(**kwargs, loss_function="smooth_l1")
+    torch.manual_seed(1)
+    direct = DirectSACLoss(**kwargs, loss_function="l2")
+    assert ours.direct_reason is not None and direct.direct_reason is None
+    batch = _batch(64, 4, 2, 0)
+    batch["next", "reward"] *= 10  # TD errors beyond smooth_l1's quadratic zone: the two losses differ
+    outs = []
+    for loss in (ours, stock, direct):
+        torch.manual_seed(7)
+        outs.append(loss(batch.clone()))
+    for key in ("loss_actor", "loss_qvalue", "loss_alpha"):
+        assert torch.equal(outs[0][key], outs[1][key]), key
+    assert not torch.equal(outs[0]["loss_qvalue"], outs[2]["loss_qvalue"])
+    assert torch.equal(outs[0]["loss_actor"], outs[2]["loss_actor"])  # same draws, same actor loss
+
+
 class _HeadWithBuffer(torch.nn.Module):
     def __init__(self) -> None:
         super().__init__()

@@ -39,7 +39,14 @@ from typing import Any
 from hydra.experimental.callback import Callback
 from omegaconf import DictConfig
 
-from torchrl_drs.comparison import JOB_FILE, LEARN_DIR, compose_phase, git_commit, reuse_dir
+from torchrl_drs.comparison import (
+    DONE,
+    JOB_FILE,
+    LEARN_DIR,
+    compose_phase,
+    git_commit,
+    reuse_dir,
+)
 
 __all__ = [
     "REWARD_PICTURES",
@@ -55,6 +62,7 @@ __all__ = [
     "plot_navigation_reward_map",
     "read_eval",
     "read_jobs",
+    "runs_wall_s",
     "steps_to",
     "write_report",
 ]
@@ -110,6 +118,29 @@ def read_jobs(sweep_dir: str | Path) -> list[dict[str, Any]]:
             f"{sweep_dir}: no job folder with {JOB_FILE}; is it a drs-compare sweep folder?"
         )
     return sorted(jobs, key=lambda j: (j["job_num"], j["reward"], j["seed"]))
+
+
+def runs_wall_s(jobs: Sequence[Mapping[str, Any]]) -> float:
+    """The summed wall time of a sweep's finished phases, as each one's ``done.json`` records it.
+
+    The cost of the experiment however many invocations it took (a rerun skips the
+    finished phases in seconds). A phase resumed after a stop records the wall time of
+    its last process only, so this is a lower bound then.
+
+    Examples:
+        >>> import json, tempfile
+        >>> from pathlib import Path
+        >>> job = Path(tempfile.mkdtemp())
+        >>> (job / "learn").mkdir()
+        >>> _ = (job / "learn" / "done.json").write_text(json.dumps({"wall_s": 90.0}))
+        >>> runs_wall_s([{"dir": job}])
+        90.0
+    """
+    total = 0.0
+    for job in jobs:
+        for done in sorted(Path(job["dir"]).glob(f"*/{DONE}")):
+            total += float(json.loads(done.read_text()).get("wall_s") or 0.0)
+    return total
 
 
 # --------------------------------------------------------------------- numbers
@@ -405,8 +436,13 @@ def write_report(
     stage_names = get_family(family).stage_names
     lines = [f"# Comparison on the {family} family", ""]
     if command:
+        # a rerun that skips finished phases takes seconds: its own wall time alone
+        # would read as the cost of the experiment
+        times = [f"this invocation {wall_s / 60:.1f} min"] if wall_s else []
+        if run_s := runs_wall_s(jobs):
+            times.append(f"the runs {run_s / 60:.1f} min in all, each phase timed by its done.json")
         lines += [
-            "Command" + (f" ({wall_s / 60:.1f} min)" if wall_s else "") + ":",
+            "Command" + (f" ({'; '.join(times)})" if times else "") + ":",
             "",
             f"    {command}",
             "",
