@@ -84,3 +84,27 @@ def test_overhead_benchmark_reads_the_trainer_phases(rows):
     renamed = [{k: v for k, v in r.items() if k != "time/disc_step_s"} for r in rows]
     with pytest.raises(KeyError, match="disc_step"):
         bench.phase_ms_per_round(renamed, 0)
+
+
+@pytest.mark.parametrize(
+    ("task", "algo"), [("point_pick_place_train", "sac_cpu"), ("navigation_train", "dqn")]
+)
+def test_the_collector_acts_with_the_agents_own_policy(task, algo):
+    """train() skips the collector's weight sync because the collector holds the agent's policy module."""
+    from torchrl_drs.agents import make_agent
+    from torchrl_drs.builders import make_collector, make_env, observation_dim
+
+    with initialize_config_module("torchrl_drs.conf", version_base=None):
+        cfg = compose("learn", overrides=[f"task={task}", f"algo={algo}", "reward=sparse"])
+    env = make_env(cfg, 2, seed=0)
+    agent = make_agent(
+        cfg.algo, observation_dim(env), env.action_spec_unbatched, torch.device("cpu"), 1000
+    )
+    collector = make_collector(cfg, env, agent)
+    try:
+        assert collector.policy is agent.policy
+        own = {id(p) for p in agent.policy.parameters()}
+        assert own and all(id(p) in own for p in collector.policy.parameters())
+    finally:
+        collector.shutdown()
+        env.close()

@@ -496,6 +496,10 @@ def _train(cfg: DictConfig, run_dir: Path, resume_path: Path | None) -> dict[str
     if state.step >= cfg.total_steps:
         print(f"[drs] nothing to do: the run already reached total_steps={cfg.total_steps}")
     collector = make_collector(cfg, env, agent, state.step)
+    # the collector acts with the agent's own policy module (make_collector): its
+    # weights are the trained ones already, and torchrl's update_policy_weights_()
+    # would cost ~0.3 ms a round for nothing (a tenth of a 16-env ManiSkill step)
+    sync_weights = collector.policy is not agent.policy
     n_updates, log_every = updates_per_round(cfg), int(cfg.get("log_every", 10_000))
     window = LoggingWindow(cfg.algo.collector.num_envs, stage_names(cfg), state.step)
     bar, last, noted = _progress_bar(cfg, state), {}, False
@@ -506,7 +510,8 @@ def _train(cfg: DictConfig, run_dir: Path, resume_path: Path | None) -> dict[str
                 store_batch(batch, state, agent, replay_buffer, window, learning)
                 if state.step >= cfg.algo.collector.learning_starts:
                     update_round(agent, sampling, n_updates, state, window, learning)
-                collector.update_policy_weights_()
+                if sync_weights:
+                    collector.update_policy_weights_()
                 bar.update(batch.numel())
                 if state.step >= state.next_log:
                     window_start = window.clock.steps_at_window
