@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from torchrl_drs import load_reward
+from torchrl_drs.comparison import git_commit
 
 #: ``drs-compare`` as installed (``[project.scripts]``), also from a source tree without the script.
 COMPARE = [
@@ -66,7 +67,6 @@ def test_navigation_sweep_learns_reuses_and_reports(nav_sweep):
     command = next(line.strip() for line in results.splitlines() if "drs-compare " in line)
     assert set(command.split()[1:]) == set(NAV_TINY)  # the exact command (hydra.* first)
     assert "| drs | " in out and "# Comparison on the navigation family" in out  # printed too
-    from torchrl_drs.comparison import git_commit
 
     job = json.loads((sweep / "drs-seed0" / "job.json").read_text())
     assert job["commit"] == git_commit() and f"Measured at commit {job['commit']};" in results
@@ -110,13 +110,22 @@ def test_report_of_a_sweep_without_a_baseline_says_there_is_no_comparison(nav_sw
     shutil.copytree(sweep / "drs-seed0", tmp_path / "drs-seed0")  # the learned reward's job only
     job_file = tmp_path / "drs-seed0" / "job.json"
     job = json.loads(job_file.read_text())
-    job["commit"] = "0123456789ab"  # a job run at another commit than the report's code
+    job["commit"] = "fedcba987654"  # a later invocation wrote the job file (e.g. a rerun)...
     job_file.write_text(json.dumps(job))
+    for done_file in (tmp_path / "drs-seed0").glob("*/done.json"):
+        done = json.loads(done_file.read_text())
+        assert done["commit"] == git_commit()  # each phase records the commit it ran at
+        done["commit"] = "0123456789ab"  # ...but the runs ran at another commit
+        done_file.write_text(json.dumps(done))
     compare_report([str(tmp_path)])
     results = (tmp_path / "results.md").read_text()
     assert "| drs | " in results and "drs vs " not in results
     assert "no comparison: the sweep has no baseline reward" in results
-    assert "Measured at commit 0123456789ab;" in results  # the job's commit, not the report's
+    assert "Measured at commit 0123456789ab;" in results  # the runs' commit, not the report's
+    (tmp_path / "drs-seed0" / "learn" / "done.json").write_text(json.dumps({"step": 1.0}))
+    compare_report([str(tmp_path)])  # a phase finished before commits were recorded: its job's
+    results = (tmp_path / "results.md").read_text()
+    assert "Measured at commits 0123456789ab, fedcba987654 (the runs differ" in results
 
 
 def test_point_pick_place_sweep_with_both_variants(tmp_path):

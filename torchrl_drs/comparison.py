@@ -320,7 +320,8 @@ def run_phase(
             "hydra.sweep.dir=<this sweep's folder> to continue it."
         )
     final["wall_s"] = time.perf_counter() - t0
-    done.write_text(json.dumps(final, indent=1))
+    # the code this phase ran at (a later invocation that skips it must not restamp it)
+    done.write_text(json.dumps({**final, "commit": git_commit()}, indent=1))
     return final
 
 
@@ -440,7 +441,9 @@ def _run_job(cfg: DictConfig, job_dir: str | Path | None) -> dict[str, float]:
         "tasks": {v: _task(cfg, v) for v in {"train", *variants}},
         "config": OmegaConf.to_container(cfg, resolve=True),
         "demos": None,
-        "commit": git_commit(),  # what the report says the job was measured at
+        # this invocation's commit; each phase records its own in its done.json, which
+        # is what the report says the job was measured at
+        "commit": git_commit(),
     }
     out: dict[str, float] = {}
     reward_override: list[str] = []

@@ -378,25 +378,38 @@ def _reward_pictures(job: dict[str, Any], out: Path, episodes: int) -> list[Path
 
 # --------------------------------------------------------------------- the report
 def measured_at(jobs: Sequence[Mapping[str, Any]]) -> str:
-    """Which commit the jobs ran at, as each job recorded it (``job.json``'s ``commit``), not the code writing the report.
+    """Which commit the jobs' runs ran at, as each phase recorded it, not the code writing the report.
+
+    Each finished phase's ``done.json`` holds the commit of the process that finished
+    it; a phase without one (written before it was recorded) counts as its job's
+    ``job.json`` ``commit``, the commit of the invocation that last wrote the job file.
 
     Examples:
         >>> measured_at([{"commit": "abc"}, {"commit": "abc"}])
         'Measured at commit abc'
         >>> measured_at([{"commit": "abc"}, {"commit": "def"}, {}])
-        'Measured at commits abc, def and an unrecorded one (the jobs differ: see each job.json)'
+        'Measured at commits abc, def and an unrecorded one (the runs differ: see each done.json)'
     """
-    commits = sorted({j["commit"] for j in jobs if j.get("commit")})
-    unrecorded = any(not j.get("commit") for j in jobs)
+    commits: set[str] = set()
+    unrecorded = False
+    for job in jobs:
+        phases = sorted(Path(job["dir"]).glob(f"*/{DONE}")) if job.get("dir") else []
+        recorded = [json.loads(p.read_text()).get("commit") for p in phases] or [None]
+        for commit in (c or job.get("commit") for c in recorded):
+            if commit:
+                commits.add(commit)
+            else:
+                unrecorded = True
     if not commits:
         return (
             "The jobs do not record the commit they ran at (job.json files from before it "
             f"was recorded); this report was written at commit {git_commit()}"
         )
-    if len(commits) == 1 and not unrecorded:
-        return f"Measured at commit {commits[0]}"
-    listed = ", ".join(commits) + (" and an unrecorded one" if unrecorded else "")
-    return f"Measured at commits {listed} (the jobs differ: see each job.json)"
+    ordered = sorted(commits)
+    if len(ordered) == 1 and not unrecorded:
+        return f"Measured at commit {ordered[0]}"
+    listed = ", ".join(ordered) + (" and an unrecorded one" if unrecorded else "")
+    return f"Measured at commits {listed} (the runs differ: see each done.json)"
 
 
 def write_report(
