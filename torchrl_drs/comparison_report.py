@@ -237,6 +237,8 @@ def effect_lines(
         >>> scores = {"drs": [0.9, 0.05], "sparse": [0.0, 0.0]}
         >>> print(effect_lines(scores, [0, 1], ["drs"])[0])
         - drs vs sparse, final success: +0.48 +- 0.42 (paired by seed); shown in 1 of 2 seeds (seed 1 alone does not show it: 0.05 vs 0.00, a difference under 0.1)
+        >>> print(effect_lines({"drs": [0.0], "dense": [1.0]}, [0], ["drs"])[0])
+        - drs vs dense, final success: -1.00 +- 0.00 (paired by seed); shown in 0 of 1 seeds (seed 0 alone does not show it: 0.00 vs 1.00, dense ahead by 1.00). One seed: too few to tell the effect from seed noise (use more seeds)
     """
     out = []
     for lname in learned:
@@ -253,7 +255,12 @@ def effect_lines(
             )
             if weak:
                 notes = [
-                    f"seed {s} alone does not show it: {a:.2f} vs {b:.2f}, a difference under {margin:g}"
+                    f"seed {s} alone does not show it: {a:.2f} vs {b:.2f}, "
+                    + (
+                        f"{bname} ahead by {b - a:.2f}"
+                        if b - a >= margin
+                        else f"a difference under {margin:g}"
+                    )
                     for s, a, b in weak
                 ]
                 line += " (" + "; ".join(notes) + ")"
