@@ -126,9 +126,8 @@ def test_the_fallback_computes_torchrls_loss():
     direct = DirectSACLoss(**kwargs, loss_function="l2")
     assert ours.direct_reason is not None and direct.direct_reason is None
     batch = _batch(64, 4, 2, 0)
-    batch["next", "reward"] *= (
-        10  # TD errors beyond smooth_l1's quadratic zone: the two losses differ
-    )
+    # TD errors beyond smooth_l1's quadratic zone: the two q-losses differ
+    batch["next", "reward"] *= 10
     outs = []
     for loss in (ours, stock, direct):
         torch.manual_seed(7)

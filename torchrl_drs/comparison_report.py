@@ -120,6 +120,13 @@ def read_jobs(sweep_dir: str | Path) -> list[dict[str, Any]]:
     return sorted(jobs, key=lambda j: (j["job_num"], j["reward"], j["seed"]))
 
 
+def _finished_phases(job: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """The ``done.json`` of each finished phase of a job (none for a job without a folder)."""
+    if not job.get("dir"):
+        return []
+    return [json.loads(p.read_text()) for p in sorted(Path(job["dir"]).glob(f"*/{DONE}"))]
+
+
 def runs_wall_s(jobs: Sequence[Mapping[str, Any]]) -> float:
     """The summed wall time of a sweep's finished phases, as each one's ``done.json`` records it.
 
@@ -136,11 +143,7 @@ def runs_wall_s(jobs: Sequence[Mapping[str, Any]]) -> float:
         >>> runs_wall_s([{"dir": job}])
         90.0
     """
-    total = 0.0
-    for job in jobs:
-        for done in sorted(Path(job["dir"]).glob(f"*/{DONE}")):
-            total += float(json.loads(done.read_text()).get("wall_s") or 0.0)
-    return total
+    return sum(float(d.get("wall_s") or 0.0) for job in jobs for d in _finished_phases(job))
 
 
 # --------------------------------------------------------------------- numbers
@@ -400,8 +403,7 @@ def measured_at(jobs: Sequence[Mapping[str, Any]]) -> str:
     commits: set[str] = set()
     unrecorded = False
     for job in jobs:
-        phases = sorted(Path(job["dir"]).glob(f"*/{DONE}")) if job.get("dir") else []
-        recorded = [json.loads(p.read_text()).get("commit") for p in phases] or [None]
+        recorded = [d.get("commit") for d in _finished_phases(job)] or [None]
         for commit in (c or job.get("commit") for c in recorded):
             if commit:
                 commits.add(commit)

@@ -498,7 +498,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume_path: Path | None) -> dict[str
     collector = make_collector(cfg, env, agent, state.step)
     # the collector acts with the agent's own policy module (make_collector): its
     # weights are the trained ones already, and torchrl's update_policy_weights_()
-    # would cost ~0.3 ms a round for nothing (a tenth of a 16-env ManiSkill step)
+    # would cost ~0.3 ms a round for nothing (measured on the point task's loop)
     sync_weights = collector.policy is not agent.policy
     n_updates, log_every = updates_per_round(cfg), int(cfg.get("log_every", 10_000))
     window = LoggingWindow(cfg.algo.collector.num_envs, stage_names(cfg), state.step)
