@@ -112,10 +112,33 @@ def test_make_agent_builds_project_agents_only(monkeypatch):
         make_agent({"agent": {"_target_": "torchrl_drs.agents.NotAnAgent"}}, 5, spec)
 
 
-def test_a_non_finite_sac_update_is_skipped_and_reported_by_check_finite():
-    """No host read per update: the step is skipped on the device, check_finite() raises once."""
+def test_a_non_finite_sac_update_is_not_taken_on_the_cpu():
+    """On the CPU the check is eager: the update raises before any step, nothing changes."""
     torch.manual_seed(0)
     agent = SACAgent(5, Bounded(-1.0, 1.0, shape=(2,)), hidden=16, depth=1)
+    agent.update(_batch())
+    before = {k: v.clone() for k, v in agent.loss.state_dict().items()}
+    bad = _batch()
+    bad["next", "reward"][3] = float("nan")
+    with pytest.raises(
+        FloatingPointError,
+        match=r"SAC update: non-finite \['loss_qvalue'\] \(the step was not taken",
+    ):
+        agent.update(bad)
+    after = agent.loss.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)  # targets included
+    agent.check_finite()  # nothing pending
+    agent.update(_batch())
+    assert not torch.equal(agent.loss.state_dict()["log_alpha"], before["log_alpha"])
+
+
+def test_a_non_finite_sac_update_is_skipped_on_the_device_and_reported_by_check_finite():
+    """The accelerator path (forced on the CPU): no host read per update, check_finite() raises once."""
+    from torchrl_drs.objectives import NonFiniteSkip
+
+    torch.manual_seed(0)
+    agent = SACAgent(5, Bounded(-1.0, 1.0, shape=(2,)), hidden=16, depth=1)
+    agent._guard = NonFiniteSkip(agent._guard.names, eager=False)  # what a GPU run does
     agent.update(_batch())
     agent.check_finite()  # finite so far
     before = {k: v.clone() for k, v in agent.loss.state_dict().items()}

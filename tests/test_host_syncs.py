@@ -19,6 +19,7 @@ from hydra import compose, initialize_config_module
 from tiny_point import TINY
 from torch.utils._python_dispatch import TorchDispatchMode
 
+import torchrl_drs.objectives
 import torchrl_drs.reward
 import torchrl_drs.trainer as trainer_module
 from torchrl_drs.envs.toy.point_pick_place import make_demos
@@ -43,8 +44,10 @@ class _HostReads(TorchDispatchMode):
 
 @pytest.mark.parametrize("reward", ["drs", "gail_stages"])
 def test_an_update_round_reads_nothing_back_from_the_device(tmp_path, monkeypatch, reward):
-    # the accelerator's path of the sample-time reward (no eager stage check)
+    # the accelerator's paths of the sample-time reward (no eager stage check) and of
+    # the non-finite guard (the step skipped on the device, read back once per round)
     monkeypatch.setattr(torchrl_drs.reward, "_check_on_host", lambda stage: False)
+    monkeypatch.setattr(torchrl_drs.objectives, "_reads_are_free", lambda t: False)
     counted: dict[str, object] = {}
     real = trainer_module.update_round
 

@@ -240,7 +240,7 @@ def test_a_guarded_non_finite_step_is_skipped_on_the_device_and_reported_once():
     disc, buffers = StageDiscriminator(2, 1), _buffers_with_a_nan_episode()
     before = {k: v.clone() for k, v in disc.state_dict().items()}
     opt = torch.optim.Adam(disc.parameters(), fused=True)
-    guard = NonFiniteSkip(("loss_discriminator",))
+    guard = NonFiniteSkip(("loss_discriminator",), eager=False)  # the accelerator path
     out = discriminator_step(DiscriminatorLoss(disc), opt, buffers, 8, guard=guard)
     assert out is not None  # no exception yet: the step was skipped on the device
     after = disc.state_dict()
@@ -249,3 +249,19 @@ def test_a_guarded_non_finite_step_is_skipped_on_the_device_and_reported_once():
     with pytest.raises(FloatingPointError, match=r"non-finite \['loss_discriminator'\].*skipped"):
         guard.check()
     guard.check()  # reported once, then cleared
+
+
+def test_a_guarded_non_finite_step_on_the_cpu_raises_before_stepping():
+    """The default guard checks eagerly on the CPU: the loss raises at once, no head is trained."""
+    from torchrl_drs.objectives import NonFiniteSkip, discriminator_step
+
+    disc, buffers = StageDiscriminator(2, 1), _buffers_with_a_nan_episode()
+    before = {k: v.clone() for k, v in disc.state_dict().items()}
+    opt = torch.optim.Adam(disc.parameters(), fused=True)
+    guard = NonFiniteSkip(("loss_discriminator",))
+    with pytest.raises(FloatingPointError, match=r"non-finite \['loss_discriminator'\] \(the step"):
+        discriminator_step(DiscriminatorLoss(disc), opt, buffers, 8, guard=guard)
+    after = disc.state_dict()
+    assert all(torch.equal(before[k], after[k]) for k in before)
+    assert not disc.trained.any() and not opt.state
+    guard.check()  # nothing pending

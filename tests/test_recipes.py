@@ -233,7 +233,8 @@ def test_multirun_sweep_over_baseline_rewards(tmp_path):
             ["task=navigation_test", "algo=dqn", "algo.collector.learning_starts=64"],
             r"non-finite loss at env step \d+",
         ),
-        # SAC skips a non-finite update on the device; the trainer reads the flags per round
+        # SAC on the CPU checks at once too (its device-side skip, read back per round, is
+        # the accelerator path: tests/test_agents.py)
         (
             [
                 "task=point_pick_place_test",
@@ -241,7 +242,7 @@ def test_multirun_sweep_over_baseline_rewards(tmp_path):
                 "algo.collector.num_envs=16",
                 "algo.collector.learning_starts=256",
             ],
-            r"SAC update: non-finite \[.*skipped.*in the updates up to env step \d+",
+            r"SAC update: non-finite \[.*\] \(the step was not taken\) at env step \d+",
         ),
     ],
     ids=["dqn", "sac"],

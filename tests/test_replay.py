@@ -170,12 +170,12 @@ def test_the_trainer_stores_only_what_the_update_and_the_sample_time_reward_read
     window = LoggingWindow(2, ["success"])
     store_batch(_collector_batch(16).reshape(2, 8), RunState(), agent, rb, window)
     stored = set(rb.storage._storage.keys(True, True))
+    # the stage of the next state for the reward; not the root stage (unread) nor the
+    # env's reward (the sample-time reward replaces it)
     assert stored == {
         "observation",
         "action",
-        "stage",
         ("next", "observation"),
-        ("next", "reward"),
         ("next", "done"),
         ("next", "terminated"),
         ("next", "stage"),

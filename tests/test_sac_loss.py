@@ -1,4 +1,4 @@
-"""DirectSACLoss: bitwise torchrl's SACLoss (losses, gradients, whole training runs), or its fallback."""
+"""DirectSACLoss and ForeachSoftUpdate: bitwise torchrl's SACLoss and SoftUpdate (losses, gradients, whole training runs), or the fallback."""
 
 from __future__ import annotations
 
@@ -6,10 +6,12 @@ import pytest
 import torch
 from tensordict import TensorDict
 from torchrl.data import Bounded
+from torchrl.objectives import SoftUpdate
 from torchrl.objectives.sac import SACLoss
 
 import torchrl_drs.agents.sac
 from torchrl_drs.agents import DirectSACLoss, SACAgent
+from torchrl_drs.agents.target_update import ForeachSoftUpdate
 
 
 def _batch(n: int, obs_dim: int, act_dim: int, seed: int) -> TensorDict:
@@ -29,14 +31,16 @@ def _batch(n: int, obs_dim: int, act_dim: int, seed: int) -> TensorDict:
 
 
 def _agents(monkeypatch, seed: int, *args, **kwargs) -> tuple[SACAgent, SACAgent]:
-    """Two agents built alike from the same seed: ours, and one whose loss is torchrl's ``SACLoss``."""
+    """Two agents built alike from the same seed: ours, and torchrl's (``SACLoss``, ``SoftUpdate``)."""
     torch.manual_seed(seed)
     ours = SACAgent(*args, **kwargs)
     with monkeypatch.context() as m:
         m.setattr(torchrl_drs.agents.sac, "DirectSACLoss", SACLoss)
+        m.setattr(torchrl_drs.agents.sac, "ForeachSoftUpdate", SoftUpdate)
         torch.manual_seed(seed)
         stock = SACAgent(*args, **kwargs)
-    assert type(stock.loss) is SACLoss
+    assert type(stock.loss) is SACLoss and type(stock.target_updater) is SoftUpdate
+    assert type(ours.target_updater) is ForeachSoftUpdate
     for (name, p), q in zip(
         ours.loss.state_dict().items(), stock.loss.state_dict().values(), strict=True
     ):
@@ -74,7 +78,7 @@ def test_losses_and_gradients_are_torchrls_bitwise(monkeypatch, depth, obs_dim, 
 
 @pytest.mark.parametrize("autocast", [None, "bf16"])
 def test_a_training_run_is_torchrls_bitwise(monkeypatch, autocast):
-    """500 updates (optimiser steps, target updates) of both losses end at the same parameters."""
+    """500 updates (optimiser steps, target updates) of both agents end at the same parameters and targets."""
     spec = Bounded(-1.0, 1.0, shape=(2,))
     kw = dict(hidden=32, depth=2, gamma=0.9, autocast=autocast)
     agent, twin = _agents(monkeypatch, 0, 6, spec, **kw)

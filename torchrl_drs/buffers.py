@@ -120,6 +120,8 @@ class StageBuffers:
         self._chunks: list[
             dict[str, torch.Tensor]
         ] = []  # rows of extend calls in which no episode ended
+        # sample()'s draws for the last (sizes, heads with data, n): reused until a write
+        self._plan: tuple[tuple, list[tuple[torch.Tensor | None, int, int]]] | None = None
 
     def _make_buffer(self) -> ReplayBuffer:
         return ReplayBuffer(
@@ -180,6 +182,7 @@ class StageBuffers:
                 f"had {self._obs_dim}. One StageBuffers holds one observation layout."
             )
         obs = obs.to(self.device)
+        self._plan = None
         self._buffers[j].extend(TensorDict(observation=obs, batch_size=obs.shape[:1]))
         self._sizes[j] = len(self._buffers[j])
         self._written[j] += int(obs.shape[0])
@@ -355,6 +358,15 @@ class StageBuffers:
         Returns the per-pool parts (to concatenate), drawn pool after pool: one
         ``torch.randint`` per non-empty pool, gathered from the storage's column.
         """
+        return [
+            self._rows(j).index_select(0, torch.randint(size, (c,), device=self.device))
+            for j, c, size in self._draws(pools, n, sizes, what, k)
+        ]
+
+    def _draws(
+        self, pools: range, n: int, sizes: list[int], what: str, k: int
+    ) -> list[tuple[int, int, int]]:
+        """``(pool, count, pool size)`` of :meth:`_draw`, for the pools that get a draw."""
         pool_sizes = [sizes[j] for j in pools]
         if sum(pool_sizes) == 0:
             raise RuntimeError(
@@ -362,13 +374,8 @@ class StageBuffers:
                 f"{list(pools)} are empty). Add demos or collect more episodes; "
                 "DiscriminatorLoss skips such heads when fed by StageBuffers.sample."
             )
-        return [
-            self._rows(j)[torch.randint(size, (c,), device=self.device)]
-            for j, c, size in zip(
-                pools, proportional_counts(pool_sizes, n), pool_sizes, strict=True
-            )
-            if c > 0
-        ]
+        counts = proportional_counts(pool_sizes, n)
+        return [(j, c, size) for j, c, size in zip(pools, counts, pool_sizes, strict=True) if c]
 
     def _check_head(self, k: int) -> None:
         if not 0 <= k < self.n_stages:
@@ -435,18 +442,21 @@ class StageBuffers:
         """
         if self._obs_dim is None:
             raise RuntimeError("StageBuffers.sample: all buffers are empty; nothing to sample.")
-        sizes = self._sizes
         has = self.has_data() if has_data is None else has_data
+        heads = has.tolist()
+        key = (tuple(self._sizes), tuple(heads), n)
+        if self._plan is None or self._plan[0] != key:
+            self._plan = (key, self._sample_plan(n, heads))
         zeros = None
         parts: list[torch.Tensor] = []  # per head: n success rows, then n failure rows
-        for k, ok in enumerate(has.tolist()):
-            if ok:
-                parts += self._draw(self._success_pools(k), n, sizes, "success", k)
-                parts += self._draw(self._failure_pools(k), n, sizes, "failure", k)
-            else:
+        for rows, size, c in self._plan[1]:
+            if rows is None:  # a head without data: padding
                 if zeros is None:
                     zeros = torch.zeros(n, self._obs_dim, device=self.device)
-                parts += [zeros, zeros]
+                parts.append(zeros)
+            else:
+                # index_select: the same rows as rows[idx], ~40% faster per call on the CPU
+                parts.append(rows.index_select(0, torch.randint(size, (c,), device=self.device)))
         obs = torch.cat(parts).view(self.n_stages, 2, n, self._obs_dim)
         batch = [self.n_stages, n]
         return TensorDict(
@@ -456,6 +466,28 @@ class StageBuffers:
             has_data=has.unsqueeze(-1).expand(*batch),
             batch_size=batch,
         )
+
+    def _sample_plan(self, n: int, heads: list[bool]) -> list[tuple[torch.Tensor | None, int, int]]:
+        """:meth:`sample`'s draws in order: ``(storage column, pool size, count)``, ``None`` for padding.
+
+        The order is :meth:`sample_success` then :meth:`sample_failure` per head (the same
+        random numbers); it only changes when a buffer's size does, so :meth:`sample`
+        keeps it until the next write (a sample is drawn for every update, buffers grow
+        once per collected batch at most).
+        """
+        sizes, plan = self._sizes, []
+        for k, ok in enumerate(heads):
+            if not ok:
+                plan += [(None, 0, n), (None, 0, n)]
+                continue
+            for pools, what in (
+                (self._success_pools(k), "success"),
+                (self._failure_pools(k), "failure"),
+            ):
+                plan += [
+                    (self._rows(j), size, c) for j, c, size in self._draws(pools, n, sizes, what, k)
+                ]
+        return plan
 
     # ------------------------------------------------------------ persistence
     def state_dict(self) -> dict[str, Any]:
@@ -503,6 +535,7 @@ class StageBuffers:
                 f"this StageBuffers has n_stages={self.n_stages}."
             )
         self.capacity = int(state["capacity"])
+        self._plan = None
         self._buffers = [self._make_buffer() for _ in range(self.n_stages + 1)]
         self._obs_dim = state["obs_dim"]
         for buf, rows, cursor in zip(self._buffers, state["rows"], state["cursors"], strict=True):

@@ -27,7 +27,7 @@ from torchrl.checkpoint import (
     resolve_checkpoint_path,
 )
 from torchrl.collectors import Collector
-from torchrl.data import LazyTensorStorage, ReplayBuffer
+from torchrl.data import ReplayBuffer
 from torchrl.envs import EnvBase, TransformedEnv
 
 from torchrl_drs.agents import Agent
@@ -40,7 +40,7 @@ from torchrl_drs.envs.family import get_family
 from torchrl_drs.metrics import Evaluation
 from torchrl_drs.modules import StageDiscriminator
 from torchrl_drs.objectives import DiscriminatorLoss, NonFiniteSkip, discriminator_step
-from torchrl_drs.replay import FilledRowsCheckpointer, replay_keys
+from torchrl_drs.replay import FilledRowsCheckpointer, GatherStorage, replay_keys
 from torchrl_drs.reward import StageRewardTransform
 from torchrl_drs.rundir import MANIFEST, check_disk_space, tensor_bytes, write_manifest
 from torchrl_drs.stages import StageIndicatorTransform
@@ -288,7 +288,8 @@ class RewardLearning:
     def step(self, record: Callable[[str, Any], None] | None = None) -> TensorDictBase | None:
         """One :func:`~torchrl_drs.objectives.discriminator_step`; ``record`` gets each active head's accuracy.
 
-        A non-finite loss skips its step on the device; :meth:`check_finite` raises.
+        A non-finite loss raises at once on the CPU, or skips its step on the device
+        (:meth:`check_finite` raises); see :class:`~torchrl_drs.objectives.NonFiniteSkip`.
         """
         out = discriminator_step(
             self.loss, self.optimizer, self.buffers, self.batch_size, guard=self._guard
@@ -498,7 +499,7 @@ def make_replay_buffer(
     """
     batch_size = cfg.algo.replay.batch_size  # less the demo rows of algo.demo_ratio
     rb = ReplayBuffer(
-        storage=LazyTensorStorage(replay_capacity(cfg, resume_path), device=device),
+        storage=GatherStorage(replay_capacity(cfg, resume_path), device=device),
         batch_size=batch_size - demo_batch_size(batch_size, cfg.algo.get("demo_ratio", 0.0)),
         checkpointer=FilledRowsCheckpointer(),  # torchrl's writes the whole capacity
     )

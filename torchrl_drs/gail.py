@@ -497,8 +497,9 @@ class GAILLearning:
 
         ``record`` gets ``gail/loss``, ``gail/accuracy`` (demos with ``D > 0.5`` and agent
         states with ``D < 0.5``, half each) and the mean ``D`` on each side, measured on
-        the step's batch before the step. A non-finite loss skips its step on the
-        device (no host read per step); :meth:`check_finite` raises.
+        the step's batch before the step. A non-finite loss raises at once on the CPU,
+        or skips its step on the device (no host read per step) and :meth:`check_finite`
+        raises.
         """
         if not self.buffers.has_data():
             return None

@@ -20,24 +20,33 @@ __all__ = ["DiscriminatorLoss", "NonFiniteSkip", "discriminator_step"]
 
 
 class NonFiniteSkip:
-    """Skips an optimiser step on a non-finite loss without reading the loss back to the host.
+    """Keeps an optimiser from stepping on a non-finite loss, reading the loss back only where that is free.
 
     Checking ``torch.isfinite(loss)`` in Python before each step is a device-to-host
-    sync per update on a GPU. Instead, :meth:`arm` hands a fused Adam the flag as its
+    sync per update on a GPU. There, :meth:`arm` hands a fused Adam the flag as its
     ``found_inf`` (the input ``torch.amp.GradScaler`` uses), so the step of a
     non-finite loss is skipped on the device (parameters, moments and step count
     untouched), and accumulates which losses were non-finite; :meth:`check`, called
     once per round, reads that back once and raises :class:`FloatingPointError`
-    naming them. An optimiser that is not fused cannot skip on the device: for it,
-    :meth:`arm` checks (and raises) at once, as before.
+    naming them. On the CPU a read costs nothing and the device-side skip does not
+    pay (the flag and its bookkeeping cost ~45 us a step, measured), so :meth:`arm`
+    checks at once and raises before the step, as it does for an optimiser that is
+    not fused (which cannot skip on the device).
+
+    Args:
+        names (tuple of str): one name per loss passed to :meth:`arm` (for the message).
+        eager (bool, optional): ``True``: check in :meth:`arm` and raise there;
+            ``False``: skip on the device (needs a fused optimiser; a non-fused one is
+            still checked at once); ``None`` (default): eager for losses on the CPU.
 
     Examples:
         >>> import torch
         >>> p = torch.nn.Parameter(torch.ones(2))
         >>> opt = torch.optim.Adam([p], lr=0.1, fused=True)
-        >>> guard = NonFiniteSkip(("loss",))
+        >>> guard = NonFiniteSkip(("loss",), eager=False)  # what the default does on a GPU
         >>> loss = (p * float("nan")).sum()
-        >>> guard.arm(opt, loss)
+        >>> guard.arm(opt, loss)  # armed: the step may be skipped
+        True
         >>> loss.backward(); opt.step()
         >>> p.detach()  # the step was skipped
         tensor([1., 1.])
@@ -45,24 +54,43 @@ class NonFiniteSkip:
         Traceback (most recent call last):
         ...
         FloatingPointError: non-finite ['loss'] (those steps were skipped: the parameters are the last finite step's)
+        >>> NonFiniteSkip(("loss",)).arm(opt, loss)  # on the CPU: at once, before any step
+        Traceback (most recent call last):
+        ...
+        FloatingPointError: non-finite ['loss'] (the step was not taken)
     """
 
-    def __init__(self, names: tuple[str, ...]) -> None:
+    def __init__(self, names: tuple[str, ...], eager: bool | None = None) -> None:
         self.names = tuple(names)
+        self.eager = eager
         self._bad: torch.Tensor | None = None  # bool [len(names)], on the losses' device
 
-    def arm(self, optimizer: torch.optim.Optimizer, *losses: torch.Tensor) -> None:
-        """Sets ``optimizer`` to skip its next step if any of ``losses`` (one per name) is not finite."""
+    def arm(self, optimizer: torch.optim.Optimizer, *losses: torch.Tensor) -> bool:
+        """Sets ``optimizer`` to skip its next step if any of ``losses`` (one per name) is not finite.
+
+        Returns ``True`` when it did so (the step may yet be skipped), ``False`` when it
+        checked eagerly (see the class): then it raises :class:`FloatingPointError` at
+        once on a non-finite loss, before any step.
+        """
         if len(losses) != len(self.names):
             raise ValueError(f"NonFiniteSkip.arm: {len(losses)} losses for names {self.names}")
+        eager = self.eager
+        if eager is None:
+            eager = _reads_are_free(losses[0])
+        if not eager and not all(group.get("fused") for group in optimizer.param_groups):
+            eager = True  # no device-side skip without a fused optimiser
+        if eager:
+            if getattr(optimizer, "found_inf", None) is not None:
+                optimizer.found_inf = None  # armed for the device before: the step is plain now
+            finite = [bool(torch.isfinite(x)) for x in losses]
+            if not all(finite):
+                names = [n for n, ok in zip(self.names, finite, strict=True) if not ok]
+                raise FloatingPointError(f"non-finite {names} (the step was not taken)")
+            return False
         bad = ~torch.isfinite(torch.stack([x.detach().reshape(()).float() for x in losses]))
-        if not all(group.get("fused") for group in optimizer.param_groups):
-            if bool(bad.any()):  # no device-side skip without a fused optimiser
-                names = [n for n, b in zip(self.names, bad.tolist(), strict=True) if b]
-                raise FloatingPointError(f"non-finite {names}")
-            return
         optimizer.found_inf = bad.any().float()
         self._bad = bad if self._bad is None else self._bad | bad
+        return True
 
     def check(self) -> None:
         """Raises :class:`FloatingPointError` if an armed step since the last check was skipped (one read)."""
@@ -75,6 +103,11 @@ class NonFiniteSkip:
                 f"non-finite {names} (those steps were skipped: the parameters are the "
                 "last finite step's)"
             )
+
+
+def _reads_are_free(t: torch.Tensor) -> bool:
+    """Whether reading ``t`` back to Python costs no device sync (on the CPU): :class:`NonFiniteSkip`'s default."""
+    return t.device.type == "cpu"
 
 
 class DiscriminatorLoss(LossModule):
@@ -207,8 +240,8 @@ def discriminator_step(
     """One discriminator step for every head still training (docs/method.md §3); ``None`` if there is none.
 
     Raises :class:`FloatingPointError` before stepping when the loss is not finite;
-    with a ``guard`` (:class:`NonFiniteSkip`), the step is skipped on the device
-    instead and ``guard.check()`` raises later, without a host read per step.
+    with a ``guard`` (:class:`NonFiniteSkip`) on an accelerator, the step is skipped on
+    the device instead and ``guard.check()`` raises later, without a host read per step.
 
     Examples:
         >>> import torch
@@ -228,16 +261,17 @@ def discriminator_step(
     if not any(has and not done for has, done in open_heads):
         return None
     out = loss(buffers.sample(batch_size, has_data=has_data))
+    skippable = False  # whether the step below may be skipped on the device
     if guard is None:
         if not torch.isfinite(out["loss_discriminator"]):
             raise FloatingPointError("non-finite loss_discriminator")
     else:
-        guard.arm(optimizer, out["loss_discriminator"])
+        skippable = guard.arm(optimizer, out["loss_discriminator"])
     optimizer.zero_grad(set_to_none=True)
     out["loss_discriminator"].backward()
     optimizer.step()
     stepped = out["active_heads"]  # only heads that took this step (none if it was skipped)
-    if guard is not None:
+    if skippable:
         stepped = stepped & torch.isfinite(out["loss_discriminator"].detach())
     loss.discriminator.mark_trained(stepped)
     return out

@@ -1,4 +1,4 @@
-"""Replay storage pieces torchrl does not have: a checkpointer that writes only the filled rows, the keys worth storing."""
+"""Replay storage pieces torchrl does not have: a faster gather, a checkpointer that writes only the filled rows, the keys worth storing."""
 
 from __future__ import annotations
 
@@ -6,12 +6,13 @@ import json
 from pathlib import Path
 from typing import Any
 
+import torch
 from tensordict import TensorDict, is_tensor_collection
 from tensordict.utils import NestedKey
-from torchrl.data import ReplayBuffer
+from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.checkpointers import TensorStorageCheckpointer
 
-__all__ = ["FilledRowsCheckpointer", "filled_bytes", "replay_keys"]
+__all__ = ["FilledRowsCheckpointer", "GatherStorage", "filled_bytes", "replay_keys"]
 
 
 def replay_keys(loss: Any, replay_buffer: ReplayBuffer) -> list[NestedKey] | None:
@@ -22,9 +23,12 @@ def replay_keys(loss: Any, replay_buffer: ReplayBuffer) -> list[NestedKey] | Non
     the root and under ``"next"`` (29 entries on a ManiSkill pick-and-place env, 7 of
     which SAC reads). Storing only the needed ones makes every extend, sample and
     checkpoint move less. The loss's ``in_keys`` (torchrl's losses declare them) plus
-    each replay transform's ``in_keys``, at the root and under ``"next"`` (a sample-time
-    reward reads the next state). ``None`` (store everything) when the loss declares
-    no ``in_keys``.
+    what each replay transform reads, less what a transform writes at sample time (a
+    sample-time reward replaces the stored one). A transform states both as
+    ``replay_in_keys`` / ``replay_out_keys`` (:class:`~torchrl_drs.StageRewardTransform`:
+    the next state's observation and stage in, its reward out); for one that does not,
+    its ``in_keys`` at the root and under ``"next"`` are kept and nothing is left out.
+    ``None`` (store everything) when the loss declares no ``in_keys``.
 
     Examples:
         >>> import torch
@@ -33,21 +37,81 @@ def replay_keys(loss: Any, replay_buffer: ReplayBuffer) -> list[NestedKey] | Non
         >>> from torchrl_drs.agents import SACAgent
         >>> agent = SACAgent(3, Bounded(-1.0, 1.0, shape=(2,)), hidden=8, depth=1)
         >>> rb = ReplayBuffer(storage=LazyTensorStorage(10))
+        >>> sorted(map(str, replay_keys(agent.loss, rb)))  # doctest: +NORMALIZE_WHITESPACE
+        ["('next', 'done')", "('next', 'observation')", "('next', 'reward')",
+         "('next', 'terminated')", 'action', 'observation']
         >>> rb = rb.append_transform(StageRewardTransform(StageDiscriminator(3, 2)))
         >>> sorted(map(str, replay_keys(agent.loss, rb)))  # doctest: +NORMALIZE_WHITESPACE
-        ["('next', 'done')", "('next', 'observation')", "('next', 'reward')", "('next', 'stage')",
-         "('next', 'terminated')", 'action', 'observation', 'stage']
+        ["('next', 'done')", "('next', 'observation')", "('next', 'stage')",
+         "('next', 'terminated')", 'action', 'observation']
     """
     in_keys = getattr(loss, "in_keys", None)
     if in_keys is None:
         return None
-    keys: dict[NestedKey, None] = dict.fromkeys(in_keys)
+    keys: dict[NestedKey, None] = dict.fromkeys(_as_tuple(k) for k in in_keys)
+    read: set[tuple[str, ...]] = set()
+    written: set[tuple[str, ...]] = set()
     transform = replay_buffer.transform
     for t in getattr(transform, "transforms", [transform] if transform is not None else []):
-        for key in getattr(t, "in_keys", None) or []:
-            keys[key] = None
-            keys[("next", *((key,) if isinstance(key, str) else key))] = None
-    return list(keys)
+        t_in = getattr(t, "replay_in_keys", None)
+        if t_in is None:  # a transform that does not say: its in_keys, at both levels
+            t_in = [k for key in getattr(t, "in_keys", None) or [] for k in _both_levels(key)]
+        else:
+            written.update(_as_tuple(k) for k in getattr(t, "replay_out_keys", None) or [])
+        for key in t_in:
+            keys[_as_tuple(key)] = None
+            read.add(_as_tuple(key))
+    return [key[0] if len(key) == 1 else key for key in keys if key in read or key not in written]
+
+
+def _as_tuple(key: NestedKey) -> tuple[str, ...]:
+    return (key,) if isinstance(key, str) else tuple(key)
+
+
+def _both_levels(key: NestedKey) -> list[tuple[str, ...]]:
+    return [_as_tuple(key), ("next", *_as_tuple(key))]
+
+
+class GatherStorage(LazyTensorStorage):
+    """torchrl's :class:`~torchrl.data.LazyTensorStorage`, gathering a sample's rows with one ``index_select`` per entry.
+
+    torchrl's ``get`` first slices the storage's TensorDict to its filled rows, then
+    indexes that with advanced indexing, entry by entry; for the replay sample of an
+    update (a 1-D index tensor) this one gathers each entry's filled rows with
+    ``index_select``: the same rows (an index past the filled rows still raises), 41 us
+    instead of 63 us for 6 entries x 256 rows on these CPUs (measured, once per SAC
+    update). Any other index (ints, slices, masks, ...) takes torchrl's ``get``.
+
+    Examples:
+        >>> import torch
+        >>> from tensordict import TensorDict
+        >>> rb = ReplayBuffer(storage=GatherStorage(100), batch_size=4)
+        >>> _ = rb.extend(TensorDict(x=torch.arange(10.0), next=TensorDict(
+        ...     x=torch.arange(10.0) + 1, batch_size=[10]), batch_size=[10]))
+        >>> rows = rb.storage.get(torch.tensor([3, 0]))
+        >>> rows["x"], rows["next", "x"]
+        (tensor([3., 0.]), tensor([4., 1.]))
+        >>> rb.storage.get(torch.tensor([10]))  # past the 10 filled rows
+        Traceback (most recent call last):
+        ...
+        IndexError: index out of range in self
+    """
+
+    def get(self, index: Any) -> Any:
+        storage = self._storage
+        if (
+            isinstance(index, torch.Tensor)
+            and index.ndim == 1
+            and index.dtype == torch.long
+            and self.initialized
+            and is_tensor_collection(storage)
+            and index.device == storage.device
+        ):
+            n = self._len_along_dim0
+            return storage.apply(
+                lambda x: x[:n].index_select(0, index), batch_size=[index.shape[0]]
+            )
+        return super().get(index)
 
 
 class FilledRowsCheckpointer(TensorStorageCheckpointer):

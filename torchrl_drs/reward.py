@@ -95,6 +95,10 @@ def stage_reward(
     return reward
 
 
+def _next(key: NestedKey) -> tuple[str, ...]:
+    return ("next", *((key,) if isinstance(key, str) else key))
+
+
 def _check_on_host(stage: torch.Tensor) -> bool:
     """Whether :func:`stage_reward` validates ``stage`` eagerly: on the CPU, where reading it is free.
 
@@ -187,6 +191,16 @@ class StageRewardTransform(Transform):
         self.observation_key = observation_key
         self.stage_key = stage_key
         self.reward_key = reward_key
+
+    @property
+    def replay_in_keys(self) -> list[NestedKey]:
+        """What it reads of a stored transition at sample time: the next state's observation and stage."""
+        return [_next(self.observation_key), _next(self.stage_key)]
+
+    @property
+    def replay_out_keys(self) -> list[NestedKey]:
+        """What it writes at sample time (a replay buffer need not store it): the next reward."""
+        return [_next(self.reward_key)]
 
     def _write(self, td: TensorDictBase) -> TensorDictBase:
         obs = td.get(self.observation_key, None)

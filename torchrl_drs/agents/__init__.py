@@ -50,8 +50,9 @@ class Agent(Protocol):
         """One optimisation step on a replay sample; returns the detached loss entries
         (the trainer logs ``loss``, ``loss_actor``, ``loss_qvalue``, ``alpha``, ``entropy``,
         ``epsilon`` when present). Never steps on a non-finite loss: either raises
-        :class:`FloatingPointError` at once (:class:`DQNAgent`) or skips the step on the
-        device and reports it from ``check_finite()`` (:class:`SACAgent`)."""
+        :class:`FloatingPointError` at once (:class:`DQNAgent`; :class:`SACAgent` on the
+        CPU) or skips the step on the device and reports it from ``check_finite()``
+        (:class:`SACAgent` on an accelerator)."""
         ...
 
     def set_env_steps(self, steps: int) -> None:

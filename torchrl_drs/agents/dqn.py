@@ -10,7 +10,9 @@ from tensordict.nn import TensorDictSequential
 from torch import nn
 from torchrl.data import TensorSpec
 from torchrl.modules import MLP, EGreedyModule, QValueActor
-from torchrl.objectives import DQNLoss, SoftUpdate
+from torchrl.objectives import DQNLoss
+
+from torchrl_drs.agents.target_update import ForeachSoftUpdate
 
 __all__ = ["DQNAgent"]
 
@@ -20,7 +22,8 @@ class DQNAgent(nn.Module):
 
     Built from torchrl's :class:`~torchrl.modules.QValueActor`,
     :class:`~torchrl.modules.EGreedyModule`, :class:`~torchrl.objectives.DQNLoss`
-    and :class:`~torchrl.objectives.SoftUpdate`. Epsilon decays linearly from
+    and :class:`~torchrl.objectives.SoftUpdate` (as
+    :class:`~torchrl_drs.agents.target_update.ForeachSoftUpdate`). Epsilon decays linearly from
     ``eps_init`` to ``eps_end`` over ``eps_steps`` env steps; :meth:`set_env_steps`
     sets it from the step counter directly (``EGreedyModule.step`` loops once per
     frame in Python), so a resumed run continues the same schedule.
@@ -92,7 +95,7 @@ class DQNAgent(nn.Module):
             self.qvalue, loss_function=loss_function, delay_value=True, action_space=action_spec
         )
         self.loss.make_value_estimator(gamma=gamma)
-        self.target_updater = SoftUpdate(self.loss, tau=tau)
+        self.target_updater = ForeachSoftUpdate(self.loss, tau=tau)
         self.optimizer = torch.optim.Adam(
             self.loss.parameters(), lr=lr, fused=True
         )  # faster on CPU

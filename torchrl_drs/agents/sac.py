@@ -11,9 +11,10 @@ from torch import nn
 from torchrl.data import TensorSpec
 from torchrl.modules import MLP, ProbabilisticActor, ValueOperator
 from torchrl.modules.distributions import TanhNormal
-from torchrl.objectives import SoftUpdate, group_optimizers
+from torchrl.objectives import group_optimizers
 
 from torchrl_drs.agents.sac_loss import DirectSACLoss
+from torchrl_drs.agents.target_update import ForeachSoftUpdate
 from torchrl_drs.objectives import NonFiniteSkip
 
 __all__ = ["SACAgent", "TanhLogStd"]
@@ -49,7 +50,8 @@ class SACAgent(nn.Module):
 
     Built from torchrl's :class:`~torchrl.objectives.SACLoss` (as
     :class:`~torchrl_drs.agents.sac_loss.DirectSACLoss`: the same losses, computed
-    without torchrl's functional-call overhead), :class:`~torchrl.objectives.SoftUpdate` and Adam optimizers. Critics
+    without torchrl's functional-call overhead), :class:`~torchrl.objectives.SoftUpdate` (as
+    :class:`~torchrl_drs.agents.target_update.ForeachSoftUpdate`, one foreach lerp) and Adam optimizers. Critics
     bootstrap through time-limit truncation and not through termination (torchrl's
     value estimators read ``("next", "terminated")``).
 
@@ -156,7 +158,7 @@ class SACAgent(nn.Module):
             deactivate_vmap=True,
         )
         self.loss.make_value_estimator(gamma=gamma)
-        self.target_updater = SoftUpdate(self.loss, tau=tau)
+        self.target_updater = ForeachSoftUpdate(self.loss, tau=tau)
         critic_params = list(self.loss.qvalue_network_params.flatten_keys().values())
         actor_params = list(self.loss.actor_network_params.flatten_keys().values())
         # fused Adam: 1.09-1.23x per update on CPU (torch's default there is a per-parameter loop)
@@ -175,15 +177,20 @@ class SACAgent(nn.Module):
     def update(self, batch: TensorDictBase) -> TensorDict:
         """One SAC update (critics, actor, entropy) and a target soft update; returns the loss entries.
 
-        An update whose losses are not all finite is skipped on the device, with no host
-        read; :meth:`check_finite` reports it.
+        An update whose losses are not all finite is not taken: on an accelerator it is
+        skipped on the device, with no host read, and :meth:`check_finite` reports it; on
+        the CPU (where the read is free) this raises :class:`FloatingPointError` at once.
         """
         with torch.autocast(self._device_type, dtype=torch.bfloat16, enabled=self._autocast):
             out = self.loss(batch)
         losses = [out[k] for k in self._guard.names]
         total = losses[0] + losses[1] + losses[2]
-        # a non-finite loss skips the step on the device (fused Adam); check_finite() raises
-        self._guard.arm(self.optimizer, *losses)
+        # a non-finite loss: raises here on the CPU, or skips the step on the device (fused
+        # Adam) and check_finite() raises (objectives.NonFiniteSkip)
+        try:
+            self._guard.arm(self.optimizer, *losses)
+        except FloatingPointError as err:
+            raise FloatingPointError(f"SAC update: {err}") from None
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
         self.optimizer.step()
