@@ -146,16 +146,26 @@ class StageDiscriminator(nn.Module):
         keep = None if grad_heads is None else grad_heads.tolist()
         out = []
         for name in (_W1, _B1, _W2, _B2):
-            params = list(getattr(self, name))
+            params = self._head_params(name)
             if keep is not None:
                 params = [p if k else p.detach() for p, k in zip(params, keep, strict=True)]
             out.append(torch.stack(params))
         return out[0], out[1], out[2], out[3]
 
+    def _head_params(self, name: str) -> list[nn.Parameter]:
+        """The K parameters of one layer entry, head 0 first.
+
+        Read from the ``ParameterList``'s own dict: iterating a ``ParameterList``
+        goes through its ``__getitem__`` per element, which cost more than the
+        ``torch.stack`` of them (this is read twice per update: the sample-time reward
+        and the discriminator step).
+        """
+        return list(self._modules[name]._parameters.values())
+
     @property
     def device(self) -> torch.device:
         """The device of the heads' weights."""
-        return getattr(self, _W1)[0].device
+        return next(iter(self._modules[_W1]._parameters.values())).device
 
     def done_host(self) -> torch.Tensor:
         """``done`` as a CPU bool ``[K]``, copied from the device only when ``done`` changed.
