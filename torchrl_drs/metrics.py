@@ -93,10 +93,13 @@ class WindowClock:
         ['time/agent_update_s', 'time/collect_s', 'time/disc_step_s']
         >>> lap["time/agent_update_s"], lap["time/window_env_steps_per_s"] > 0
         (0.0, True)
+        >>> lap["time/window_env_steps_per_cpu_s"] > 0  # per second of this process's CPU
+        True
     """
 
     def __init__(self, step: int) -> None:
         self.t_start = self.t_window = time.perf_counter()
+        self.cpu_window = time.process_time()
         self.steps_at_start = self.steps_at_window = step
 
     def elapsed(self) -> float:
@@ -107,20 +110,23 @@ class WindowClock:
         """Ends a window at ``step``: its rates and ``time/<phase>_s`` for every phase of :data:`PHASES`.
 
         ``time/env_steps_per_s`` counts since this process started (a resumed run
-        restarts it), ``time/window_env_steps_per_s`` over this window alone. A phase
-        counts in the window in which it ends (so a window's csv write counts in the
-        next one); the timeit registry is erased.
+        restarts it), ``time/window_env_steps_per_s`` over this window alone, and
+        ``time/window_env_steps_per_cpu_s`` per second of this process's CPU time in the
+        window (all threads; what a run costs, whatever other jobs share the machine).
+        A phase counts in the window in which it ends (so a window's csv write counts
+        in the next one); the timeit registry is erased.
         """
-        now = time.perf_counter()
+        now, cpu = time.perf_counter(), time.process_time()
         spent = timeit.todict(percall=False)
         timeit.erase()
+        steps = step - self.steps_at_window
         out = {
             "time/env_steps_per_s": (step - self.steps_at_start) / max(now - self.t_start, 1e-9),
-            "time/window_env_steps_per_s": (step - self.steps_at_window)
-            / max(now - self.t_window, 1e-9),
+            "time/window_env_steps_per_s": steps / max(now - self.t_window, 1e-9),
+            "time/window_env_steps_per_cpu_s": steps / max(cpu - self.cpu_window, 1e-9),
             **{f"time/{phase}_s": spent.get(phase, 0.0) for phase in PHASES},
         }
-        self.t_window, self.steps_at_window = now, step
+        self.t_window, self.cpu_window, self.steps_at_window = now, cpu, step
         return out
 
 
