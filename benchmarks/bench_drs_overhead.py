@@ -347,7 +347,10 @@ def report_train(args: argparse.Namespace, results: dict[str, list[dict[str, flo
             f"  NOTE: other jobs kept up to {worst:.2f} cores busy during some runs: the repeats "
             "are disturbed; compare ratios within a repeat, or rerun with more --repeats"
         )
-    return statistics.median(r["round_s"] for r in results["sparse"])
+    # a metrics row is one round, or a --log-every window of several rounds (--preset sac_cpu:
+    # 16): the per-call prediction of run_micro adds per round
+    rounds_per_row = max(1, args.log_every // args.train_every) if args.log_every else 1
+    return statistics.median(r["round_s"] for r in results["sparse"]) / rounds_per_row
 
 
 # ------------------------------------------------------------------ part 2
