@@ -78,9 +78,11 @@ class GatherStorage(LazyTensorStorage):
     torchrl's ``get`` first slices the storage's TensorDict to its filled rows, then
     indexes that with advanced indexing, entry by entry; for the replay sample of an
     update (a 1-D index tensor) this one gathers each entry's filled rows with
-    ``index_select``: the same rows (an index past the filled rows still raises), 41 us
-    instead of 63 us for 6 entries x 256 rows on these CPUs (measured, once per SAC
-    update). Any other index (ints, slices, masks, ...) takes torchrl's ``get``.
+    ``index_select``: the same rows (an index past the filled rows still raises; a
+    negative one, which torchrl's would count from the end, raises too; samplers give
+    neither), 41 us instead of 63 us for 6 entries x 256 rows on these CPUs (measured,
+    once per SAC update). Any other index (ints, slices, masks, ...) takes torchrl's
+    ``get``.
 
     Examples:
         >>> import torch
