@@ -8,7 +8,7 @@ from typing import Any
 
 import torch
 from tensordict import TensorDict, is_tensor_collection
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.checkpointers import TensorStorageCheckpointer
 
@@ -48,28 +48,21 @@ def replay_keys(loss: Any, replay_buffer: ReplayBuffer) -> list[NestedKey] | Non
     in_keys = getattr(loss, "in_keys", None)
     if in_keys is None:
         return None
-    keys: dict[NestedKey, None] = dict.fromkeys(_as_tuple(k) for k in in_keys)
-    read: set[tuple[str, ...]] = set()
-    written: set[tuple[str, ...]] = set()
+    # keys in tensordict's canonical form (unravel_key: "a", ("next", "a")), so each is one entry
+    keys: dict[NestedKey, None] = dict.fromkeys(unravel_key(k) for k in in_keys)
+    read: set[NestedKey] = set()
+    written: set[NestedKey] = set()
     transform = replay_buffer.transform
     for t in getattr(transform, "transforms", [transform] if transform is not None else []):
         t_in = getattr(t, "replay_in_keys", None)
         if t_in is None:  # a transform that does not say: its in_keys, at both levels
-            t_in = [k for key in getattr(t, "in_keys", None) or [] for k in _both_levels(key)]
+            t_in = [k for key in getattr(t, "in_keys", None) or [] for k in (key, ("next", key))]
         else:
-            written.update(_as_tuple(k) for k in getattr(t, "replay_out_keys", None) or [])
-        for key in t_in:
-            keys[_as_tuple(key)] = None
-            read.add(_as_tuple(key))
-    return [key[0] if len(key) == 1 else key for key in keys if key in read or key not in written]
-
-
-def _as_tuple(key: NestedKey) -> tuple[str, ...]:
-    return (key,) if isinstance(key, str) else tuple(key)
-
-
-def _both_levels(key: NestedKey) -> list[tuple[str, ...]]:
-    return [_as_tuple(key), ("next", *_as_tuple(key))]
+            written.update(unravel_key(k) for k in getattr(t, "replay_out_keys", None) or [])
+        for key in map(unravel_key, t_in):
+            keys[key] = None
+            read.add(key)
+    return [key for key in keys if key in read or key not in written]
 
 
 class GatherStorage(LazyTensorStorage):

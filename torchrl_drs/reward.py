@@ -6,7 +6,7 @@ from typing import Literal
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey
+from tensordict.utils import NestedKey, unravel_key
 from torchrl.data.tensor_specs import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 
@@ -93,10 +93,6 @@ def stage_reward(
     if invalid is not None:
         reward = reward.masked_fill(invalid.unsqueeze(-1), float("nan"))
     return reward
-
-
-def _next(key: NestedKey) -> tuple[str, ...]:
-    return ("next", *((key,) if isinstance(key, str) else key))
 
 
 def _check_on_host(stage: torch.Tensor) -> bool:
@@ -195,12 +191,12 @@ class StageRewardTransform(Transform):
     @property
     def replay_in_keys(self) -> list[NestedKey]:
         """What it reads of a stored transition at sample time: the next state's observation and stage."""
-        return [_next(self.observation_key), _next(self.stage_key)]
+        return [unravel_key(("next", self.observation_key)), unravel_key(("next", self.stage_key))]
 
     @property
     def replay_out_keys(self) -> list[NestedKey]:
         """What it writes at sample time (a replay buffer need not store it): the next reward."""
-        return [_next(self.reward_key)]
+        return [unravel_key(("next", self.reward_key))]
 
     def _write(self, td: TensorDictBase) -> TensorDictBase:
         obs = td.get(self.observation_key, None)
