@@ -10,7 +10,7 @@ import torch
 from torchrl_drs import RewardCompatibilityError, StageDiscriminator, load_reward, save_reward
 from torchrl_drs.cli import demos as demos_cmd
 from torchrl_drs.cli import inspect_reward
-from torchrl_drs.inspection import inspect_artifact
+from torchrl_drs.inspection import agent_policy, inspect_artifact
 
 TASK = "point_pick_place_train"
 META = {"indicator_names": ["grasped", "placed"], "task_family": "point_pick_place"}
@@ -85,6 +85,34 @@ def test_drs_inspect_on_a_learned_reward(learned, demo_file, capsys):
     assert "| head | towards |" in printed
 
 
+def test_inspect_along_a_trained_agents_greedy_episodes(learned, capsys):
+    from torchrl_drs.builders import make_env
+    from torchrl_drs.inspection import compose_task_config
+
+    run = learned.parent  # the tiny learning run: its agent checkpointed at 4096 steps
+    env = make_env(compose_task_config(TASK), 4, seed=0)
+    try:
+        act = agent_policy(run, family="point_pick_place")(env)
+        td = env.reset()
+        first, again = act(td.clone())["action"], act(td.clone())["action"]
+    finally:
+        env.close()
+    assert torch.equal(first, again)  # greedy: the same action for the same state
+    assert first.abs().max() <= 1.0 and first.std() > 0  # an actor's output, not a constant
+    with pytest.raises(ValueError, match="trained on task family 'point_pick_place', not 'nav"):
+        agent_policy(run, family="navigation")
+
+    report = inspect_artifact(learned, TASK, policy=str(run), episodes=4, out=run / "agent_out")
+    printed = capsys.readouterr().out
+    assert f"4 agent {run.name}-policy episodes" in printed
+    assert report.rises_policy_within.shape == (3,) and report.policy_reached.shape == (3,)
+    reached = report.policy_reached.tolist()
+    assert reached == sorted(reached, reverse=True)  # past stage k+1 implies past stage k
+    assert all(0.0 <= x <= 1.0 for x in reached)
+    header = report.markdown.read_text().split("| head |")[1].splitlines()[0]
+    assert "policy rising in stage k" in header and "policy episodes past k" in header
+
+
 def test_warning_for_a_saturated_head_and_none_for_a_fresh_one(tmp_path, demo_file, capsys):
     saturated = _artifact(tmp_path / "sat" / "reward.pt", bias2=-50.0)
     report = inspect_artifact(saturated, TASK, episodes=4, out=tmp_path / "sat_out")
@@ -114,6 +142,10 @@ def test_a_task_of_another_layout_or_family_is_refused(tmp_path, capsys):
         inspect_reward([wrong_dim, "--task", TASK, "--episodes", "2"])
     assert err.value.code == 2
     assert "the reward was trained on 7 features, the env gives 12" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as err:
+        inspect_reward([wrong_dim, "--task", TASK, "--policy", str(tmp_path / "no_such_run")])
+    assert err.value.code == 2
+    assert "policy: expected one of ['random'] or a drs-learn" in capsys.readouterr().err
     other = _artifact(tmp_path / "b.pt", task_family="navigation")
     with pytest.raises(RewardCompatibilityError, match="navigation_test, navigation_train"):
         inspect_artifact(other, TASK, episodes=2, out=tmp_path / "o")

@@ -239,7 +239,8 @@ def inspect_reward(argv: list[str] | None = None) -> None:
     Rebuilds the artifact's family env from a task config (``conf/task/<TASK>.yaml``;
     further Hydra overrides after the options, e.g. ``task.env.objects=ycb``), runs the
     reward over the demos (``--demos``) and over ``--episodes`` episodes of a policy
-    (``--policy``: ``random``, uniform random actions), and writes ``reward.png`` (the
+    (``--policy``: ``random``, uniform random actions, or a run directory: that run's
+    trained agent, greedy), and writes ``reward.png`` (the
     reward per step, coloured by stage, the stage bands behind) and ``inspect.md`` (per
     head: saturated states, logits, whether the reward rises along the demos) into
     ``--out`` (default ``inspect/`` beside the artifact). A head whose reward term is at
@@ -266,7 +267,10 @@ def inspect_reward(argv: list[str] | None = None) -> None:
     parser.add_argument("--demos", default=None, help="demos (.pt, ManiSkill .h5, reference .pkl)")
     parser.add_argument("--episodes", type=int, default=16, help="policy episodes (default 16)")
     parser.add_argument(
-        "--policy", default="random", choices=sorted(POLICIES), help="default: random"
+        "--policy",
+        default="random",
+        help=f"one of {', '.join(sorted(POLICIES))}, or a drs-learn / drs-reuse run directory "
+        "(its trained agent, greedy); default: random",
     )
     parser.add_argument(
         "--out", default=None, help="output folder (default: <artifact dir>/inspect)"

@@ -2,14 +2,15 @@
 
 :func:`inspect_artifact` loads a reward artifact (``reward.pt``), rebuilds its task
 family's env from a task config, runs the reward over demos (when given) and over
-episodes of a policy (uniform random actions by default), and writes
+episodes of a policy (uniform random actions by default, or a trained run's agent),
+and writes
 
 - ``reward.png``: the learned reward per step along those episodes (demos left,
   policy right), each step coloured by its stage, the stage bands drawn behind;
 - ``inspect.md``: per head, how many policy and demo states are at its stage, the
   share of them where its reward term is at its floor (:func:`~torchrl_drs.
-  diagnostics.head_saturation`), its logits there, and whether the reward rises
-  along the demos; one ``WARNING`` line per head saturated on more than 90 % of the
+  diagnostics.head_saturation`), its logits there, whether the reward rises
+  within each stage along the policy's episodes and along the demos; one ``WARNING`` line per head saturated on more than 90 % of the
   policy's states at its stage (the reward is flat there: no gradient).
 
 The module is named ``inspection`` so that it does not shadow the standard
@@ -55,6 +56,7 @@ __all__ = [
     "compose_task_config",
     "inspect_artifact",
     "plot_rewards",
+    "agent_policy",
     "random_policy",
     "rollout_episodes",
     "stage_band",
@@ -83,10 +85,61 @@ def random_policy(env: EnvBase) -> Callable[[TensorDictBase], TensorDictBase]:
 
 
 #: ``--policy`` name -> a factory ``env -> policy`` (a policy maps a TensorDict to one
-#: with an ``"action"``). Add an entry to inspect with another policy.
+#: with an ``"action"``). Add an entry to inspect with another policy; a run directory
+#: instead of a name inspects that run's trained agent (:func:`agent_policy`).
 POLICIES: dict[str, Callable[[EnvBase], Callable[[TensorDictBase], TensorDictBase]]] = {
     "random": random_policy,
 }
+
+
+def agent_policy(
+    run_dir: str | os.PathLike, family: str | None = None
+) -> Callable[[EnvBase], Callable[[TensorDictBase], TensorDictBase]]:
+    """A factory ``env -> policy``: the greedy action of run ``run_dir``'s trained agent.
+
+    The agent is read once (:func:`~torchrl_drs.agents.load_agent`: its newest intact
+    checkpoint, tensors only) and acts on the env's ``"observation"`` under
+    ``ExplorationType.DETERMINISTIC`` (SAC: the mean action), as the trainer's greedy
+    evaluation does. Inspecting a reward along a trained agent's episodes shows whether
+    it rises where that agent makes progress (e.g. along a dense-reward agent's approach
+    to the object), which random actions rarely reach.
+
+    Args:
+        run_dir: a ``drs-learn`` / ``drs-reuse`` run directory with a checkpoint.
+        family (str, optional): the task family being inspected; a run of another
+            family is refused.
+
+    Raises:
+        FileNotFoundError: no checkpoint under ``run_dir``.
+        ValueError: the run trained on another task family.
+
+    Examples:
+        >>> factory = agent_policy("outputs/reuse/2026-01-01/12-00-00")  # doctest: +SKIP
+        >>> factory(env)(env.reset())["action"].shape  # doctest: +SKIP
+        torch.Size([16, 7])
+    """
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from torchrl_drs.agents import load_agent
+
+    agent, run_cfg = load_agent(run_dir)
+    trained_on = run_cfg.task.get("family")
+    if family is not None and trained_on != family:
+        raise ValueError(
+            f"policy={str(run_dir)!r}: that run trained on task family {trained_on!r}, not "
+            f"{family!r}. Fix: pass a run of a {family} task, or a policy name "
+            f"({', '.join(sorted(POLICIES))})."
+        )
+    actor = agent.policy
+
+    def factory(env: EnvBase) -> Callable[[TensorDictBase], TensorDictBase]:
+        def policy(td: TensorDictBase) -> TensorDictBase:
+            with set_exploration_type(ExplorationType.DETERMINISTIC):
+                return actor(td)
+
+        return policy
+
+    return factory
 
 
 # ------------------------------------------------------------------------ episodes
@@ -307,6 +360,10 @@ class InspectionReport:
         saturation_policy / saturation_demos: :func:`head_saturation` on the states at
             each head's stage (NaN where there is none; ``None`` without demos).
         logits_policy: ``[K, 2]`` min / max logit on the policy's states at each stage.
+        rises_policy_within: ``[K]``, :func:`reward_rises` along the policy's episodes
+            within each head's stage (does the head's term grow as the policy acts?).
+        policy_reached: ``[K]``, the share of the policy's episodes that got past
+            stage ``k`` (reached stage ``k + 1``; the last one is the success rate).
         rises_demos: :func:`reward_rises` along the demos (all steps).
         rises_within: ``[K]``, the same within each head's stage.
         separability: :func:`first_row_separability` of demo vs policy first states.
@@ -321,6 +378,8 @@ class InspectionReport:
     policy_counts: torch.Tensor
     saturation_policy: torch.Tensor
     logits_policy: torch.Tensor
+    rises_policy_within: torch.Tensor | None = None
+    policy_reached: torch.Tensor | None = None
     demo_counts: torch.Tensor | None = None
     saturation_demos: torch.Tensor | None = None
     rises_demos: float | None = None
@@ -377,6 +436,9 @@ def _table(report: InspectionReport) -> str:
     n = len(report.stage_names)
     demos = report.saturation_demos is not None
     head = ["head", "towards", "trained", "policy states at k", "saturated (policy)", "logits"]
+    policy_rises = report.rises_policy_within is not None
+    if policy_rises:
+        head += ["policy rising in stage k", "policy episodes past k"]
     if demos:
         head += ["demo states at k", "saturated (demos)", "demos rising in stage k"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -390,6 +452,11 @@ def _table(report: InspectionReport) -> str:
             _pct(float(report.saturation_policy[k])),
             "-" if math.isnan(lo) else f"{lo:.1f}..{hi:.1f}",
         ]
+        if policy_rises:
+            row += [
+                _pct(float(report.rises_policy_within[k])),
+                _pct(float(report.policy_reached[k])),
+            ]
         if demos:
             row += [
                 str(int(report.demo_counts[k])),
@@ -474,7 +541,9 @@ def inspect_artifact(
         demos: a demo file (``.pt`` TensorDict, ManiSkill ``.h5``, reference ``.pkl``),
             as for ``drs-learn demos=``.
         episodes (int): policy episodes. Defaults to ``16``.
-        policy (str): a key of :data:`POLICIES`. Defaults to ``"random"``.
+        policy (str): a key of :data:`POLICIES`, or a ``drs-learn`` / ``drs-reuse`` run
+            directory: its trained agent's greedy actions (:func:`agent_policy`).
+            Defaults to ``"random"``.
         out: the output folder. Defaults to ``inspect/`` next to the artifact.
         overrides: further Hydra overrides of the task config (e.g. ``task.env.max_steps=50``).
         num_envs (int, optional): envs side by side (default ``min(episodes, 16)``).
@@ -494,8 +563,12 @@ def inspect_artifact(
     reward = Path(reward)
     disc, meta = load_reward(reward)
     formulation = meta.get("formulation", "drs")
-    if policy not in POLICIES:
-        raise ValueError(f"policy must be one of {sorted(POLICIES)}, got {policy!r}.")
+    if policy not in POLICIES and not Path(policy).is_dir():
+        raise ValueError(
+            f"policy: expected one of {sorted(POLICIES)} or a drs-learn / drs-reuse run "
+            f"directory, got {policy!r} (no such directory). Fix: pass a policy name or the "
+            "path of a run that saved a checkpoint."
+        )
     if episodes < 1:
         raise ValueError(f"episodes must be >= 1, got {episodes}.")
     if cfg is None:
@@ -507,13 +580,18 @@ def inspect_artifact(
             extra.append("reward=one_stage")  # a one-stage artifact: the env without indicators
         cfg = compose_task_config(task, extra)
     _check_family(meta, cfg)
+    if policy in POLICIES:
+        make_policy, policy_name = POLICIES[policy], policy
+    else:
+        make_policy = agent_policy(policy, family=cfg.task.get("family"))
+        policy_name = f"agent {Path(policy).name}"
     n_envs = num_envs or min(episodes, 16)
     env = make_env(cfg, n_envs, seed=seed)
     try:
         check_compatible(meta, env)
         horizon = int(cfg.task.get("horizon") or 100)
         torch.manual_seed(seed)
-        act = POLICIES[policy](env)
+        act = make_policy(env)
         obs, stage, valid = rollout_episodes(env, act, episodes, horizon)
         demo_td = None
         if demos is not None:
@@ -538,8 +616,13 @@ def inspect_artifact(
         policy_counts=counts.sum(-1),
         saturation_policy=head_saturation(disc, a_obs, a_stage),
         logits_policy=head_logit_range(disc, a_obs, a_stage),
+        rises_policy_within=torch.tensor(
+            [reward_rises(agent.reward, agent.stage, at_stage=k) for k in range(n_stages)]
+        ),
+        # [E, K]: did episode e ever reach stage k + 1 (the stage after head k's)?
+        policy_reached=(agent.stage.unsqueeze(-1) > torch.arange(n_stages)).any(1).float().mean(0),
     )
-    panels = [(f"{policy} policy", agent)]
+    panels = [(f"{policy_name} policy", agent)]
     if demo_td is not None:
         demo = EpisodeRewards.from_demos(disc, demo_td, formulation)
         d_obs, d_stage = demo.states()
@@ -554,7 +637,7 @@ def inspect_artifact(
         if min(report.separability_rows) >= 2:
             report.separability = first_row_separability(demo_first, agent_first, seed=seed)
         panels.insert(0, ("demos", demo))
-    report.warnings = _warnings(report, n_stages, formulation, policy)
+    report.warnings = _warnings(report, n_stages, formulation, policy_name)
 
     out = Path(out) if out is not None else reward.parent / "inspect"
     out.mkdir(parents=True, exist_ok=True)
@@ -577,7 +660,7 @@ def inspect_artifact(
         f"# Learned reward: {reward}",
         "",
         f"Task {cfg.task.name} (family {cfg.task.get('family')}), K={n_stages}, formulation "
-        f"{formulation}; {agent.n_episodes} {policy}-policy episodes"
+        f"{formulation}; {agent.n_episodes} {policy_name}-policy episodes"
         + (f", {demo.n_episodes} demo episodes ({demos})" if demo_td is not None else "")
         + ".",
         "",
@@ -595,7 +678,7 @@ def inspect_artifact(
         )
     if report.separability is not None:
         lines.append(
-            f"First-state separability, demos vs {policy} policy: {report.separability:.2f} "
+            f"First-state separability, demos vs {policy_name} policy: {report.separability:.2f} "
             f"over {report.separability_rows[0]} demo and {report.separability_rows[1]} policy "
             "first next-states (held-out balanced accuracy of a fresh head; 0.5: no demo signature, 1.0: one a "
             "head can learn instead of task progress)."
