@@ -180,3 +180,22 @@ def test_a_reuse_run_logs_its_frozen_heads_saturation_and_warns_on_a_flat_one(
     else:  # a fresh head: logits near 0, nowhere at the floor
         assert max(head0) < 0.5
         assert "is saturated" not in err
+
+
+def test_head_progress_recipe(tmp_path, capsys):
+    """``recipes/head_progress.py``: its doctests pass and it refuses another family's reward."""
+    import doctest
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).parents[1] / "recipes" / "head_progress.py"
+    spec = importlib.util.spec_from_file_location("head_progress", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
+    assert result.attempted >= 2 and result.failed == 0
+    assert module.spearman(torch.arange(5.0), -torch.arange(5.0)) == pytest.approx(-1.0)
+    with pytest.raises(SystemExit) as err:
+        module.main([_artifact(tmp_path / "point.pt")])
+    assert err.value.code == 2
+    assert "task family is 'point_pick_place', not 'pick_place'" in capsys.readouterr().err

@@ -1,0 +1,121 @@
+"""What a learned reward's stage-0 head tracks along demos and trained agents' episodes.
+
+For the pick-and-place family (ManiSkill's PickSingleYCB state layout: ``qpos`` at
+0-8, ``tcp_to_obj_pos`` at 39-41), over every state at stage 0 (not grasped), the
+Spearman rank correlation of head 0's reward term ``tanh(D_0(s'))`` with
+
+- closeness to the episode's start pose, ``-|qpos - qpos(first next-state)|``;
+- earliness in the episode, ``-t``;
+- closeness of the gripper to the object, ``-|tcp_to_obj|`` (the progress a reward
+  for "grasped" would be expected to follow).
+
+A head that shapes the approach correlates positively with the last; one that scores
+"still near the start pose" highest correlates with the first two instead. The
+numbers in ``recipes/results/pick_place/results.md`` ("What the frozen reward's head 0
+tracks") are this script's output::
+
+    OMP_NUM_THREADS=1 python recipes/head_progress.py <learning run>/reward.pt \\
+        --demos demos_pick_place.h5 \\
+        --agent <learning run>:pick_place_train --agent <dense reuse run>:pick_place_test
+
+Each ``--agent RUN:TASK`` rolls ``--episodes`` greedy episodes of that run's agent
+(:func:`torchrl_drs.inspection.agent_policy`) on the task's envs.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import torch
+
+from torchrl_drs.artifact import load_reward
+from torchrl_drs.builders import load_demos, make_env
+from torchrl_drs.inspection import (
+    EpisodeRewards,
+    agent_policy,
+    compose_task_config,
+    rollout_episodes,
+)
+from torchrl_drs.modules import StageDiscriminator
+
+QPOS, TCP_TO_OBJ = slice(0, 9), slice(39, 42)
+
+
+def spearman(a: torch.Tensor, b: torch.Tensor) -> float:
+    """Spearman's rank correlation (ties broken by order; fine for continuous values).
+
+    Examples:
+        >>> round(spearman(torch.tensor([1.0, 2.0, 3.0]), torch.tensor([10.0, 20.0, 15.0])), 4)
+        0.5
+    """
+    ra, rb = (x.argsort().argsort().float() for x in (a, b))
+    ra, rb = ra - ra.mean(), rb - rb.mean()
+    return float((ra * rb).sum() / (ra.norm() * rb.norm()))
+
+
+def head0_correlations(
+    disc: StageDiscriminator, obs: torch.Tensor, stage: torch.Tensor, valid: torch.Tensor
+) -> str:
+    """One line: head 0's correlations over the stage-0 states of padded episodes ``[E, T, D]``.
+
+    Examples:
+        >>> disc = StageDiscriminator(47, 3).mark_all_trained()
+        >>> obs = torch.randn(2, 6, 47)
+        >>> stage, valid = torch.zeros(2, 6, dtype=torch.long), torch.ones(2, 6, dtype=torch.bool)
+        >>> head0_correlations(disc, obs, stage, valid).split(";")[0]
+        '12 stage-0 states'
+    """
+    start = (obs[..., QPOS] - obs[:, :1, QPOS]).norm(dim=-1)
+    step = torch.arange(obs.shape[1]).expand(obs.shape[:2]).float()
+    at0 = valid & (stage == 0)
+    with torch.no_grad():
+        h0 = torch.tanh(disc.logits(obs[at0]))[:, 0]
+    to_obj = obs[at0][:, TCP_TO_OBJ].norm(dim=-1)
+    early, late = step[at0] <= 2, step[at0] >= 5
+    return (
+        f"{int(at0.sum())} stage-0 states; corr(h0, -|qpos - qpos_0|) "
+        f"{spearman(h0, -start[at0]):+.2f}, corr(h0, -t) {spearman(h0, -step[at0]):+.2f}, "
+        f"corr(h0, -|tcp-obj|) {spearman(h0, -to_obj):+.2f}; mean h0 at steps 0-2 "
+        f"{float(h0[early].mean()):+.2f}, at steps >= 5 {float(h0[late].mean()):+.2f}"
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("reward", help="a pick-and-place reward artifact (reward.pt)")
+    parser.add_argument("--demos", default=None, help="demos of the family (.h5 / .pt)")
+    parser.add_argument("--agent", action="append", default=[], help="RUN_DIR:TASK, repeatable")
+    parser.add_argument("--episodes", type=int, default=32)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    disc, meta = load_reward(args.reward)
+    if meta.get("task_family") != "pick_place":
+        parser.error(f"the reward's task family is {meta.get('task_family')!r}, not 'pick_place'")
+    if args.demos:
+        cfg = compose_task_config("pick_place_train")
+        cfg.demos = args.demos
+        demos = EpisodeRewards.from_demos(disc, load_demos(cfg, meta["obs_dim"]))
+        print(
+            f"demos {args.demos}: {head0_correlations(disc, demos.obs, demos.stage, demos.valid)}"
+        )
+    for spec in args.agent:
+        run, _, task = spec.rpartition(":")
+        if not run:
+            parser.error(f"--agent: expected RUN_DIR:TASK, got {spec!r}")
+        cfg = compose_task_config(task)
+        env = make_env(cfg, min(args.episodes, 16), seed=args.seed)
+        try:
+            torch.manual_seed(args.seed)
+            policy = agent_policy(run, "pick_place")(env)
+            obs, stage, valid = rollout_episodes(env, policy, args.episodes, int(cfg.task.horizon))
+        finally:
+            env.close()
+        success = float((stage == disc.n_stages).any(1).float().mean())
+        print(
+            f"agent {run} on {task} ({args.episodes} greedy episodes, success {success:.2f}): "
+            f"{head0_correlations(disc, obs, stage, valid)}"
+        )
+
+
+if __name__ == "__main__":
+    main()
