@@ -19,7 +19,12 @@ tracks") are this script's output::
         --agent <learning run>:pick_place_train --agent <dense reuse run>:pick_place_test
 
 Each ``--agent RUN:TASK`` rolls ``--episodes`` greedy episodes of that run's agent
-(:func:`torchrl_drs.inspection.agent_policy`) on the task's envs.
+(:func:`torchrl_drs.inspection.agent_policy`) on the task's envs. With ``--demos``,
+``--stage-buffers <learning run>/checkpoints/<checkpoint>`` also reads that
+checkpoint's stage buffers and prints the share of head 0's negatives (``B_0``) and
+positives (``B_1..B_K``) near the start pose (``|qpos - q_rest|`` below the 90th
+percentile over the demos' first three steps, ``q_rest`` the median of their first
+states).
 """
 
 from __future__ import annotations
@@ -80,11 +85,46 @@ def head0_correlations(
     )
 
 
+def near_start_shares(
+    rows: list[torch.Tensor], demo_obs: torch.Tensor, demo_valid: torch.Tensor
+) -> str:
+    """One line: the share of each side of head 0's data near the demos' start pose.
+
+    Args:
+        rows: the stage buffers' rows ``B_0..B_K`` (next observations).
+        demo_obs: padded demo episodes ``[E, T, D]``.
+        demo_valid: bool ``[E, T]``, their real steps.
+
+    Examples:
+        >>> demo = torch.zeros(2, 4, 47); demo[:, 3:, :9] = 5.0  # starts at 0, then moves
+        >>> rows = [torch.full((4, 47), 5.0), torch.zeros(2, 47), torch.zeros(0), torch.zeros(0)]
+        >>> valid = torch.ones(2, 4, dtype=torch.bool)
+        >>> print(near_start_shares(rows, demo, valid).split(";")[0])
+        near the start pose: 0.000 of head 0's negatives (B_0, 4 rows)
+    """
+    rest = demo_obs[:, 0, QPOS].median(0).values
+    first = (demo_obs[:, :3, QPOS] - rest).norm(dim=-1)
+    radius = float(first[demo_valid[:, :3]].quantile(0.9))
+
+    def near(x: torch.Tensor) -> float:
+        return float(((x[:, QPOS] - rest).norm(dim=-1) < radius).float().mean())
+
+    positives = torch.cat([r for r in rows[1:] if r.shape[0]])
+    return (
+        f"near the start pose: {near(rows[0]):.3f} of head 0's negatives (B_0, "
+        f"{rows[0].shape[0]} rows); {near(positives):.3f} of its positives (B_1..B_K, "
+        f"{positives.shape[0]} rows); radius {radius:.3f}"
+    )
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("reward", help="a pick-and-place reward artifact (reward.pt)")
     parser.add_argument("--demos", default=None, help="demos of the family (.h5 / .pt)")
     parser.add_argument("--agent", action="append", default=[], help="RUN_DIR:TASK, repeatable")
+    parser.add_argument(
+        "--stage-buffers", default=None, help="a learning run's checkpoint folder (with --demos)"
+    )
     parser.add_argument("--episodes", type=int, default=32)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
@@ -98,6 +138,15 @@ def main(argv: list[str] | None = None) -> None:
         print(
             f"demos {args.demos}: {head0_correlations(disc, demos.obs, demos.stage, demos.valid)}"
         )
+        if args.stage_buffers:
+            from torchrl.checkpoint import Checkpoint
+
+            state = Checkpoint.read_component(args.stage_buffers, "stage_buffers")
+            print(
+                f"stage buffers {args.stage_buffers}: {near_start_shares(state['rows'], demos.obs, demos.valid)}"
+            )
+    elif args.stage_buffers:
+        parser.error("--stage-buffers needs --demos (the start pose is read from them)")
     for spec in args.agent:
         run, _, task = spec.rpartition(":")
         if not run:

@@ -193,7 +193,7 @@ def test_head_progress_recipe(tmp_path, capsys):
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
-    assert result.attempted >= 2 and result.failed == 0
+    assert result.attempted >= 5 and result.failed == 0
     assert module.spearman(torch.arange(5.0), -torch.arange(5.0)) == pytest.approx(-1.0)
     with pytest.raises(SystemExit) as err:
         module.main([_artifact(tmp_path / "point.pt")])
