@@ -7,7 +7,11 @@ Spearman rank correlation of head 0's reward term ``tanh(D_0(s'))`` with
 - closeness to the episode's start pose, ``-|qpos - qpos(first next-state)|``;
 - earliness in the episode, ``-t``;
 - closeness of the gripper to the object, ``-|tcp_to_obj|`` (the progress a reward
-  for "grasped" would be expected to follow).
+  for "grasped" would be expected to follow);
+
+and the share of those states where head 0 is at its floor (``tanh < -0.99``); over the
+states at stage 1 (grasped, not placed), head 1's correlation with the object's
+closeness to the goal, ``-|obj_to_goal_pos|``, and its floor share.
 
 A head that shapes the approach correlates positively with the last; one that scores
 "still near the start pose" highest correlates with the first two instead. The
@@ -43,7 +47,7 @@ from torchrl_drs.inspection import (
 )
 from torchrl_drs.modules import StageDiscriminator
 
-QPOS, TCP_TO_OBJ = slice(0, 9), slice(39, 42)
+QPOS, TCP_TO_OBJ, OBJ_TO_GOAL = slice(0, 9), slice(39, 42), slice(42, 45)
 
 
 def spearman(a: torch.Tensor, b: torch.Tensor) -> float:
@@ -77,12 +81,23 @@ def head0_correlations(
         h0 = torch.tanh(disc.logits(obs[at0]))[:, 0]
     to_obj = obs[at0][:, TCP_TO_OBJ].norm(dim=-1)
     early, late = step[at0] <= 2, step[at0] >= 5
-    return (
+    line = (
         f"{int(at0.sum())} stage-0 states; corr(h0, -|qpos - qpos_0|) "
         f"{spearman(h0, -start[at0]):+.2f}, corr(h0, -t) {spearman(h0, -step[at0]):+.2f}, "
         f"corr(h0, -|tcp-obj|) {spearman(h0, -to_obj):+.2f}; mean h0 at steps 0-2 "
-        f"{float(h0[early].mean()):+.2f}, at steps >= 5 {float(h0[late].mean()):+.2f}"
+        f"{float(h0[early].mean()):+.2f}, at steps >= 5 {float(h0[late].mean()):+.2f}; "
+        f"h0 at its floor on {float((h0 < -0.99).float().mean()):.2f}"
     )
+    at1 = valid & (stage == 1)
+    if int(at1.sum()) >= 2:
+        with torch.no_grad():
+            h1 = torch.tanh(disc.logits(obs[at1]))[:, 1]
+        to_goal = obs[at1][:, OBJ_TO_GOAL].norm(dim=-1)
+        line += (
+            f"; {int(at1.sum())} stage-1 states: corr(h1, -|obj-goal|) "
+            f"{spearman(h1, -to_goal):+.2f}, h1 at its floor on {float((h1 < -0.99).float().mean()):.2f}"
+        )
+    return line
 
 
 def near_start_shares(

@@ -182,20 +182,56 @@ def test_a_reuse_run_logs_its_frozen_heads_saturation_and_warns_on_a_flat_one(
         assert "is saturated" not in err
 
 
-def test_head_progress_recipe(tmp_path, capsys):
-    """``recipes/head_progress.py``: its doctests pass and it refuses another family's reward."""
+def _recipe(name: str):
+    """A module of ``recipes/`` (not a package), its doctests run."""
     import doctest
     import importlib.util
     from pathlib import Path
 
-    path = Path(__file__).parents[1] / "recipes" / "head_progress.py"
-    spec = importlib.util.spec_from_file_location("head_progress", path)
+    path = Path(__file__).parents[1] / "recipes" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert result.attempted >= 5 and result.failed == 0
+    return module
+
+
+def test_head_progress_recipe(tmp_path, capsys):
+    """``recipes/head_progress.py``: its doctests pass and it refuses another family's reward."""
+    module = _recipe("head_progress")
     assert module.spearman(torch.arange(5.0), -torch.arange(5.0)) == pytest.approx(-1.0)
     with pytest.raises(SystemExit) as err:
         module.main([_artifact(tmp_path / "point.pt")])
     assert err.value.code == 2
     assert "task family is 'point_pick_place', not 'pick_place'" in capsys.readouterr().err
+
+
+def test_retrain_heads_recipe():
+    """``recipes/retrain_heads.py``: the two ways to pick a head's success rows, and a head trained."""
+    module = _recipe("retrain_heads")
+    torch.manual_seed(0)
+    # B_0..B_3 of a K=3 family; features: [x, grasped, placed]; x tells the sides apart
+    b0 = torch.cat([torch.randn(50, 1) - 2.0, torch.zeros(50, 2)], 1)
+    b1 = torch.cat([torch.randn(40, 1) + 2.0, (torch.arange(40) >= 10).float()[:, None]], 1)
+    b1 = torch.cat([b1, torch.zeros(40, 1)], 1)
+    b3 = torch.cat([torch.randn(30, 1) + 2.0, torch.ones(30, 2)], 1)
+    rows = [b0, b1, torch.zeros(0, 3), b3]
+    pos, neg = module.head_data(rows, 0)
+    assert (pos.shape[0], neg.shape[0]) == (70, 50)
+    pos, neg = module.head_data(rows, 0, "next_stage")
+    assert pos.shape[0] == 60 and bool((pos[:, 1] == 1).all())  # B_1's 10 stage-0 rows left out
+    pos1, neg1 = module.head_data(rows, 1, "next_stage")
+    assert (pos1.shape[0], neg1.shape[0]) == (30, 90)  # placed rows / B_0 + B_1
+    with pytest.raises(ValueError, match="needs head k < K - 1 = 2"):
+        module.head_data(rows, 2, "next_stage")
+    disc = StageDiscriminator(3, 3)
+    acc = module.train_head(disc, 0, pos, neg, steps=300, mask=[1, 2], batch=64)
+    assert acc > 0.9  # from the feature x alone: the indicators were zeroed
+    flagged = torch.tensor([[2.0, 0.0, 0.0], [2.0, 1.0, 1.0]])
+    with torch.no_grad():
+        state = disc.state_dict()
+        state["weight1"][0][:, [1, 2]] = 0.0
+        disc.load_state_dict(state)
+        logits = disc.logits(flagged)[:, 0]
+    assert torch.equal(logits[0], logits[1])  # masked features have no say
