@@ -436,10 +436,23 @@ def _progress_bar(cfg: DictConfig, state: RunState) -> Any:
     )
 
 
-def _progress_text(last: Mapping[str, float], names: list[str]) -> str:
+def _progress_text(last: Mapping[str, float], names: list[str], rate: bool = True) -> str:
+    """The bar's postfix: the run's rate so far (``rate=False``: left out, e.g. after the
+    first row, logged before any update, where it would read ~0), the window's reach rates
+    and the last evaluation.
+
+    Examples:
+        >>> _progress_text({"time/env_steps_per_s": 812.4, "train/success_rate": 0.5,
+        ...                 "train/reach_grasped": 0.75}, ["grasped", "success"])
+        '812 steps/s success=0.50 grasped=0.75'
+        >>> _progress_text({"time/env_steps_per_s": 0.9}, ["success"], rate=False)
+        'success=nan'
+    """
     nan = float("nan")
-    text = f"{last['time/env_steps_per_s']:.0f} steps/s success={last.get('train/success_rate', nan):.2f} "
+    text = f"{last['time/env_steps_per_s']:.0f} steps/s " if rate else ""
+    text += f"success={last.get('train/success_rate', nan):.2f} "
     text += " ".join(f"{n}={last.get(f'train/reach_{n}', nan):.2f}" for n in names[:-1])
+    text = text.rstrip()
     return text + (f" eval={last['eval/success_rate']:.2f}" if "eval/success_rate" in last else "")
 
 
@@ -520,7 +533,11 @@ def _train(cfg: DictConfig, run_dir: Path, resume_path: Path | None) -> dict[str
                     )
                     last.update(row)
                     noted = noted or _note_gpu_sized_on_cpu(cfg, device, state, last, window_start)
-                    bar.set_postfix_str(_progress_text(last, window.names), refresh=False)
+                    # the first row (at the first batch) has no rate worth showing yet
+                    has_rate = state.step - window_start >= min(log_every, cfg.total_steps) // 2
+                    bar.set_postfix_str(
+                        _progress_text(last, window.names, rate=has_rate), refresh=False
+                    )
                 checkpointer.save(state.step)
                 if sigterm["set"]:
                     _checkpoint_now(checkpointer, state.step, sigterm["name"])
