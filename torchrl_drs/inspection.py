@@ -10,8 +10,10 @@ and writes
 - ``inspect.md``: per head, how many policy and demo states are at its stage, the
   share of them where its reward term is at its floor (:func:`~torchrl_drs.
   diagnostics.head_saturation`), its logits there, whether the reward rises
-  within each stage along the policy's episodes and along the demos; one ``WARNING`` line per head saturated on more than 90 % of the
-  policy's states at its stage (the reward is flat there: no gradient).
+  within each stage along the policy's episodes and along the demos, how many of the
+  policy's episodes got past each stage; one ``WARNING`` line per head saturated on
+  more than 90 % of the policy's states at its stage (the reward is flat there: no
+  gradient).
 
 The module is named ``inspection`` so that it does not shadow the standard
 library's ``inspect`` inside the package.
@@ -53,10 +55,10 @@ __all__ = [
     "SATURATION_WARNING",
     "EpisodeRewards",
     "InspectionReport",
+    "agent_policy",
     "compose_task_config",
     "inspect_artifact",
     "plot_rewards",
-    "agent_policy",
     "random_policy",
     "rollout_episodes",
     "stage_band",
