@@ -29,6 +29,7 @@ kept). Two ways to pick its positives:
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -74,7 +75,7 @@ def train_head(
     pos: torch.Tensor,
     neg: torch.Tensor,
     steps: int,
-    mask: list[int] = (),
+    mask: Sequence[int] = (),
     batch: int = 1024,
 ) -> float:
     """Trains head ``k`` of ``disc`` in place; returns its last batch's accuracy.
