@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 from pathlib import Path
@@ -248,9 +249,15 @@ def learn_then_reuse(tmp_path, family: str, *learn_extra: str):
     return proc.stdout, read_metrics(learn_dir), meta, sampled
 
 
-def test_learn_then_reuse_on_test_objects(demos, tmp_path):
-    path, _ = demos
-    stdout, rows, meta, sampled = learn_then_reuse(tmp_path, "pick_place", f"demos={path}")
+@pytest.fixture(scope="module")
+def learned(demos, tmp_path_factory):
+    """A tiny learn -> reuse pair on the pick-and-place family: (its folder, its results)."""
+    folder = tmp_path_factory.mktemp("learned")
+    return folder, learn_then_reuse(folder, "pick_place", f"demos={demos[0]}")
+
+
+def test_learn_then_reuse_on_test_objects(learned):
+    _, (stdout, rows, meta, sampled) = learned
     assert "demo states -> stage buffer B_3" in stdout
     assert {"train/reach_grasped", "train/reach_placed", "eval/success_rate"} <= set(rows[0])
     rates = [
@@ -390,3 +397,30 @@ def test_seeded_envs_start_on_their_own_models():
         assert ids[i] == raw.unwrapped.model_ids_loaded[0]
         raw.close()
     env.close()
+
+
+def test_object_breakdown_recipe(learned, tmp_path, capsys):
+    """``recipes/object_breakdown.py``: one row per episode, on each set's own objects."""
+    from test_inspect import _recipe
+
+    module = _recipe("object_breakdown")
+    folder, _ = learned
+    out = tmp_path / "objects.csv"
+    module.main(
+        [str(folder / "learn" / "reward.pt"), "--agent", str(folder / "learn"),
+         "--episodes", "3", "--num-envs", "3", "--csv", str(out)]
+    )  # fmt: skip
+    printed = capsys.readouterr().out
+    with open(out) as f:
+        rows = list(csv.DictReader(f))
+    assert [r["task"] for r in rows] == ["pick_place_train"] * 3 + ["pick_place_test"] * 3
+    for split, task in (("train", "pick_place_train"), ("test", "pick_place_test")):
+        sizes = module.object_sizes(pp.object_set("generated", split).table)
+        for r in (r for r in rows if r["task"] == task):
+            assert float(r["height"]) == pytest.approx(sizes[r["model"]]["height"])
+            assert 0.0 <= float(r["h0_floor"]) <= 1.0 and 0 <= int(r["highest"]) <= 3
+        assert f"| {task} | all | 3 |" in printed
+    assert "| pick_place_test | 256 |" in printed  # the size table covers the whole set
+    with pytest.raises(SystemExit):  # not a pick_place task
+        module.main([str(folder / "learn" / "reward.pt"), "--agent", str(folder / "learn"),
+                     "--task", "point_pick_place_test"])  # fmt: skip
