@@ -26,6 +26,8 @@ pp = pytest.importorskip(
 
 from test_recipes import read_metrics, run  # noqa: E402
 
+OBJECT_NAMES = ("primitives", "convex", "convex_sized")
+
 
 def _files(folder: Path) -> dict[str, bytes]:
     return {
@@ -33,7 +35,7 @@ def _files(folder: Path) -> dict[str, bytes]:
     }
 
 
-@pytest.mark.parametrize("name", ["primitives", "convex"])
+@pytest.mark.parametrize("name", ["primitives", "convex", "convex_sized"])
 def test_generated_sets_are_deterministic_and_graspable(tmp_path, name):
     a = generate_object_set(name, root=tmp_path / "a")
     b = generate_object_set(name, root=tmp_path / "b")
@@ -50,7 +52,8 @@ def test_generated_sets_are_deterministic_and_graspable(tmp_path, name):
         height = mesh.bounds[1, 2] - mesh.bounds[0, 2]
         assert 0.02 <= height <= 0.08, (model_id, height)
         assert np.allclose(meta["bbox"]["min"], mesh.bounds[0], atol=1e-6)
-        assert 300 <= meta["density"] <= 1500
+        if name != "convex_sized":  # its densities are chosen to match masses
+            assert 300 <= meta["density"] <= 1500
     # every collision file loads through the loader ManiSkill's YCB builder uses
     import sapien
 
@@ -64,6 +67,44 @@ def test_generated_sets_are_deterministic_and_graspable(tmp_path, name):
     if name == "primitives":
         kinds = {k.split("-")[1] for k in table}
         assert kinds == {"box", "cylinder", "capsule", "sphere"}
+
+
+def test_the_sized_test_set_is_the_test_shapes_at_the_training_sizes(tmp_path):
+    """``convex_sized``: each convex shape scaled (same vertices up to one factor); heights
+    and masses distributed as the primitives' (rank-matched), the width limit kept."""
+    import trimesh
+
+    tables = {n: load_object_set(generate_object_set(n, root=tmp_path)) for n in OBJECT_NAMES}
+    folder = {n: generate_object_set(n, root=tmp_path) for n in OBJECT_NAMES}
+    assert list(tables["convex_sized"]) == list(tables["convex"])
+    factors = []
+    for model_id in tables["convex"]:
+        a, b = (
+            trimesh.load(folder[n] / "models" / model_id / "collision.ply")
+            for n in ("convex", "convex_sized")
+        )
+        factor = b.extents[2] / a.extents[2]
+        assert np.allclose(b.vertices, a.vertices * factor, atol=1e-6)
+        factors.append(factor)
+    assert np.median(factors) > 1.2  # the test shapes are smaller: scaled up
+
+    def quartiles(name, key):
+        if key == "height":
+            x = [m["bbox"]["max"][2] - m["bbox"]["min"][2] for m in tables[name].values()]
+        else:
+            x = [m["mass"] for m in tables[name].values()]
+        return np.quantile(x, [0.25, 0.5, 0.75])
+
+    for key in ("height", "mass"):
+        ref, sized, plain = (quartiles(n, key) for n in ("primitives", "convex_sized", "convex"))
+        assert np.allclose(sized, ref, rtol=0.05), (key, sized, ref)
+        assert not np.allclose(plain, ref, rtol=0.2), (key, plain, ref)
+    assert pp.object_set("generated_sized", "train", cache=str(tmp_path)).model_ids == list(
+        tables["primitives"]
+    )
+    assert pp.object_set("generated_sized", "test", cache=str(tmp_path)).model_ids == list(
+        tables["convex"]
+    )
 
 
 def test_train_and_test_sets_are_disjoint(tmp_path):
@@ -191,6 +232,9 @@ def test_objects_group_selects_the_set():
     ycb = _cfg("learn", "task=pick_place_train", "objects=ycb").task.env
     assert ycb.objects == "ycb" and list(ycb.model_ids) == list(pp.YCB_TRAIN_IDS)
     assert _cfg("reuse", "task=pick_place_test", "objects=egad").task.env.split == "test"
+    sized = _cfg("reuse", "task=pick_place_test", "objects=generated_sized", "reward=dense")
+    validate_config(sized)
+    assert sized.task.env.objects == "generated_sized"
     with pytest.raises(ConfigError, match="objects"):
         validate_config(_cfg("learn", "task=navigation_train", "objects=generated"))
 

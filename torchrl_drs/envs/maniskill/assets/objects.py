@@ -13,7 +13,13 @@ Two generated sets, built offline, deterministically (fixed seed) and cached:
   varied sizes and densities (300-1500 kg/m^3);
 - ``"convex"`` (test, EGAD-like): convex hulls of 6-16 random points in a random
   ellipsoid, ``>= 200`` of them; different shapes from the training set by
-  construction (no primitive is the hull of so few points).
+  construction (no primitive is the hull of so few points). They are also smaller and
+  lighter than the primitives (median height 3.5 vs 5.0 cm, mass 5 vs 43 g), a
+  difference in size on top of the one in shape;
+- ``"convex_sized"`` (a control for that): the same 256 shapes, each scaled so the
+  set's heights follow the primitives' (rank-matched: the i-th shortest hull gets the
+  primitives' height at the same quantile, less where the width limit below caps it),
+  with densities that give the primitives' masses (rank-matched the same way).
 
 Every object is graspable by the Panda with the family's action space: ``pd_ee_delta_pos``
 keeps the gripper pointing down with a fixed closing direction, so an object must fit
@@ -51,6 +57,7 @@ MIN_HEIGHT = 0.02
 OBJECT_SETS: dict[str, tuple[str, int, int]] = {
     "primitives": ("primitives", 80, 0),
     "convex": ("convex", 256, 1),
+    "convex_sized": ("convex_sized", 256, 1),
 }
 _VERSION = 4  # bump when the generator changes: the cache key includes it
 INFO_FILE = "info_pick_v0.json"
@@ -147,7 +154,8 @@ def generate_object_set(
     about a second; a finished set is reused (the folder appears atomically).
 
     Args:
-        name (str): ``"primitives"`` (training set) or ``"convex"`` (test set).
+        name (str): ``"primitives"`` (training set), ``"convex"`` (test set) or
+            ``"convex_sized"`` (the test shapes at the training set's sizes and masses).
         n (int, optional): number of objects; defaults to the set's (80 / 256).
         seed (int, optional): generator seed; defaults to the set's (0 / 1).
         root (path, optional): parent folder; defaults to :func:`object_cache_dir`.
@@ -181,8 +189,9 @@ def generate_object_set(
     return folder
 
 
-def _write_objects(tmp: Path, kind: str, n: int, seed: int, rng: np.random.Generator) -> None:
-    info: dict[str, dict[str, Any]] = {}
+def _draw_objects(kind: str, n: int, rng: np.random.Generator) -> list[tuple[str, Any, float]]:
+    """``(model id, mesh, density)`` of a ``"primitives"`` or ``"convex"`` set, in order."""
+    out = []
     shapes = ("box", "cylinder", "capsule", "sphere")
     for i in range(n):
         if kind == "primitives":
@@ -190,7 +199,45 @@ def _write_objects(tmp: Path, kind: str, n: int, seed: int, rng: np.random.Gener
             mesh, model_id = _primitive(rng, shape), f"prim-{shape}-{i:03d}"
         else:
             mesh, model_id = _convex(rng), f"convex-{i:03d}"
-        density = float(rng.uniform(300.0, 1500.0))
+        out.append((model_id, mesh, float(rng.uniform(300.0, 1500.0))))
+    return out
+
+
+def _rank_matched(x: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """For each ``x[i]``: ``reference``'s quantile at ``x[i]``'s rank among ``x``."""
+    q = (np.argsort(np.argsort(x, kind="stable"), kind="stable") + 0.5) / len(x)
+    return np.quantile(reference, q)
+
+
+def _sized_like_primitives(objects: list[tuple[str, Any, float]]) -> list[tuple[str, Any, float]]:
+    # The convex shapes scaled to the training primitives' heights and given their
+    # masses (both rank-matched), the width limit kept: what is left between the
+    # sets is shape.
+    _, n_ref, seed_ref = OBJECT_SETS["primitives"]
+    ref = _draw_objects("primitives", n_ref, np.random.default_rng(seed_ref))
+    heights = np.array([m.extents[2] for _, m, _ in objects])
+    target_h = _rank_matched(heights, np.array([m.extents[2] for _, m, _ in ref]))
+    target_m = _rank_matched(
+        np.array([m.volume * d for _, m, d in objects]),
+        np.array([m.volume * d for _, m, d in ref]),
+    )
+    out = []
+    for (model_id, mesh, _), h, mass in zip(objects, target_h, target_m, strict=True):
+        half_width = np.linalg.norm(mesh.vertices[:, :2], axis=1).max()
+        scale = min(h / mesh.extents[2], MAX_HALF_WIDTH / half_width)
+        mesh = mesh.copy()
+        mesh.apply_scale(scale)
+        out.append((model_id, mesh, float(mass / mesh.volume)))
+    return out
+
+
+def _write_objects(tmp: Path, kind: str, n: int, seed: int, rng: np.random.Generator) -> None:
+    info: dict[str, dict[str, Any]] = {}
+    if kind == "convex_sized":
+        objects = _sized_like_primitives(_draw_objects("convex", n, rng))
+    else:
+        objects = _draw_objects(kind, n, rng)
+    for model_id, mesh, density in objects:
         out = tmp / "models" / model_id
         out.mkdir(parents=True)
         # ASCII: SAPIEN's reader of trimesh's binary PLY crashed (segfault) on 2 of 256

@@ -65,7 +65,7 @@ __all__ = [
 ]
 
 ENV_ID = "PickSingleObject-v1"
-OBJECT_CHOICES = ("generated", "ycb", "egad")
+OBJECT_CHOICES = ("generated", "ycb", "egad", "generated_sized")
 SPLITS = ("train", "test")
 
 #: ManiSkill3's YCB pick set (``info_pick_v0.json``) less the 4 models ManiSkill itself
@@ -144,10 +144,13 @@ def _read_json(path: Path) -> dict[str, Any]:
 def object_set(
     objects: str, split: str, *, cache: str | None = None, n: int | None = None
 ) -> ObjectSet:
-    """The object set ``objects`` (generated | ycb | egad) for ``split`` (train | test).
+    """The object set ``objects`` (generated | ycb | egad | generated_sized) for ``split`` (train | test).
 
     ``generated`` is built here on first use (about a second, then cached): primitives
-    for ``train``, random convex shapes for ``test``. ``ycb`` and ``egad`` need
+    for ``train``, random convex shapes for ``test``; ``generated_sized`` has the same
+    training primitives and, for ``test``, the same convex shapes scaled to the
+    primitives' heights and masses (a control that leaves only shape between the sets;
+    :mod:`torchrl_drs.envs.maniskill.assets.objects`). ``ycb`` and ``egad`` need
     ManiSkill's downloaded assets (under ``$MS_ASSET_DIR/data/assets``); the error says
     how to get them. ``ycb`` has training objects only (all 74 are the paper's
     training set); test on ``egad`` or on the generated convex set.
@@ -161,12 +164,13 @@ def object_set(
         raise ValueError(f"objects must be one of {list(OBJECT_CHOICES)}, got {objects!r}.")
     if split not in SPLITS:
         raise ValueError(f"split must be one of {list(SPLITS)}, got {split!r}.")
-    if objects == "generated":
+    if objects in ("generated", "generated_sized"):
+        test_set = "convex" if objects == "generated" else "convex_sized"
         folder = generate_object_set(
-            "primitives" if split == "train" else "convex", n=n, root=cache
+            "primitives" if split == "train" else test_set, n=n, root=cache
         )
         return ObjectSet(
-            f"generated-{split}",
+            f"{objects}-{split}",
             load_object_set(folder),
             "models/{id}/collision.ply",
             "models/{id}/textured.obj",
