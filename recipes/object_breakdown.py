@@ -21,7 +21,8 @@ construction (``object_size_table`` below prints both): the training primitives'
 median height is 5.0 cm and mass 43 g, the test convex shapes' 3.5 cm and 5 g.
 
     OMP_NUM_THREADS=1 python recipes/object_breakdown.py <learning run>/reward.pt \\
-        --agent <learning run> --episodes 128 --csv objects.csv
+        --agent <learning run> --episodes 128 --csv objects.csv \\
+        --task pick_place_train --task pick_place_test --task "pick_place_test objects=generated_sized"
 
 The numbers in ``recipes/results/pick_place/results.md`` ("Per object") are its output.
 """
@@ -225,7 +226,11 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("reward", help="a pick-and-place reward artifact (reward.pt)")
     parser.add_argument("--agent", required=True, help="a drs-learn / drs-reuse run directory")
     parser.add_argument(
-        "--task", action="append", default=None, help="task config, repeatable (default: both sets)"
+        "--task",
+        action="append",
+        default=None,
+        help="a task config and optional Hydra overrides, e.g. 'pick_place_test "
+        "objects=generated_sized'; repeatable (default: pick_place_train, pick_place_test)",
     )
     parser.add_argument("--episodes", type=int, default=64, help="episodes per task")
     parser.add_argument("--num-envs", type=int, default=16)
@@ -240,9 +245,10 @@ def main(argv: list[str] | None = None) -> None:
     rows: list[dict[str, Any]] = []
     sizes: dict[str, dict[str, dict[str, float]]] = {}
     for task in args.task or ["pick_place_train", "pick_place_test"]:
-        cfg = compose_task_config(task)
+        name, *overrides = task.split()
+        cfg = compose_task_config(name, overrides)
         if cfg.task.get("family") != "pick_place":
-            parser.error(f"--task {task}: not a pick_place task")
+            parser.error(f"--task {task!r}: not a pick_place task")
         env_cfg = cfg.task.env
         table = object_set(env_cfg.objects, env_cfg.split, n=env_cfg.get("num_objects")).table
         sizes[task] = object_sizes(table)

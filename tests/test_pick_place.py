@@ -450,16 +450,21 @@ def test_object_breakdown_recipe(learned, tmp_path, capsys):
     module = _recipe("object_breakdown")
     folder, _ = learned
     out = tmp_path / "objects.csv"
+    sized = "pick_place_test objects=generated_sized"
     module.main(
         [str(folder / "learn" / "reward.pt"), "--agent", str(folder / "learn"),
-         "--episodes", "3", "--num-envs", "3", "--csv", str(out)]
+         "--episodes", "3", "--num-envs", "3", "--csv", str(out),
+         "--task", "pick_place_train", "--task", "pick_place_test", "--task", sized]
     )  # fmt: skip
     printed = capsys.readouterr().out
     with open(out) as f:
         rows = list(csv.DictReader(f))
-    assert [r["task"] for r in rows] == ["pick_place_train"] * 3 + ["pick_place_test"] * 3
-    for split, task in (("train", "pick_place_train"), ("test", "pick_place_test")):
-        sizes = module.object_sizes(pp.object_set("generated", split).table)
+    assert [r["task"] for r in rows] == (
+        ["pick_place_train"] * 3 + ["pick_place_test"] * 3 + [sized] * 3
+    )
+    sets = (("generated", "train", "pick_place_train"), ("generated", "test", "pick_place_test"))
+    for objects, split, task in (*sets, ("generated_sized", "test", sized)):
+        sizes = module.object_sizes(pp.object_set(objects, split).table)
         for r in (r for r in rows if r["task"] == task):
             assert float(r["height"]) == pytest.approx(sizes[r["model"]]["height"])
             assert 0.0 <= float(r["h0_floor"]) <= 1.0 and 0 <= int(r["highest"]) <= 3
