@@ -75,6 +75,23 @@ def test_resume_skips_a_truncated_checkpoint_and_uses_the_previous(learned, tmp_
     assert steps == sorted(set(steps)) and steps[-1] == 3072  # nothing twice, none out of order
 
 
+def test_a_stopped_learning_run_gives_its_reward_from_its_checkpoint(learned, tmp_path):
+    """``resume=true`` with ``total_steps`` at or below the checkpoint's step trains no
+    further and writes ``reward.pt`` from it (README, "Kill and resume")."""
+    import shutil
+
+    run = tmp_path / "run"
+    shutil.copytree(learned, run)
+    (run / "reward.pt").unlink()
+    newest = sorted((run / "checkpoints").glob("checkpoint-*"))[-1]
+    shutil.rmtree(newest)  # as if stopped after the previous checkpoint
+    before = _steps(run)
+    train(_cfg("learn", "total_steps=1024", "checkpoint.every=512", "resume=true"), run)
+    _, meta = load_reward(run / "reward.pt")
+    assert meta["steps"] == 1536 < 2048
+    assert _steps(run) == [s for s in before if s <= 1536]  # no step trained past it
+
+
 def test_resume_with_no_intact_checkpoint_is_a_clear_error(learned, tmp_path):
     import shutil
 
