@@ -473,3 +473,35 @@ def test_object_breakdown_recipe(learned, tmp_path, capsys):
     with pytest.raises(SystemExit):  # not a pick_place task
         module.main([str(folder / "learn" / "reward.pt"), "--agent", str(folder / "learn"),
                      "--task", "point_pick_place_test"])  # fmt: skip
+
+
+PUBLISHED_REWARD = (
+    Path(__file__).parents[1] / "recipes/results/pick_place/reward_drs_learn_seed1_378k.pt"
+)
+
+
+def test_the_published_pick_place_reward_is_reused_on_both_test_sets(tmp_path):
+    """The committed learned reward (results.md, seed 1) loads with ``weights_only`` and
+    trains a fresh agent on the test objects, as published and at the training sizes."""
+    from torchrl_drs import load_reward
+
+    _, meta = load_reward(PUBLISHED_REWARD)
+    assert (meta["task_family"], meta["n_stages"], meta["obs_dim"]) == ("pick_place", 3, 47)
+    assert meta["steps"] == 378_712
+    for objects in ("generated", "generated_sized"):
+        run(
+            "drs-reuse",
+            "task=pick_place_test",
+            f"objects={objects}",
+            *SMALL,
+            f"reward.checkpoint={PUBLISHED_REWARD}",
+            "total_steps=400",
+            f"hydra.run.dir={tmp_path / objects}",
+            timeout=600,
+        )
+        sampled = [
+            float(r["train/sampled_reward"])
+            for r in read_metrics(tmp_path / objects)
+            if r.get("train/sampled_reward")
+        ]
+        assert sampled and all(-2 - 1 / 9 - 1e-6 <= x <= -1 for x in sampled)
