@@ -24,7 +24,8 @@ median height is 5.0 cm and mass 43 g, the test convex shapes' 3.5 cm and 5 g.
         --agent <learning run> --episodes 128 --csv objects.csv \\
         --task pick_place_train --task pick_place_test --task "pick_place_test objects=generated_sized"
 
-The numbers in ``recipes/results/pick_place/results.md`` ("Per object") are its output.
+The per-size table in ``recipes/results/pick_place/results.md`` ("A second learning seed,
+and the reward and policy per object size") is its output.
 """
 
 from __future__ import annotations

@@ -74,8 +74,8 @@ def test_the_sized_test_set_is_the_test_shapes_at_the_training_sizes(tmp_path):
     and masses distributed as the primitives' (rank-matched), the width limit kept."""
     import trimesh
 
-    tables = {n: load_object_set(generate_object_set(n, root=tmp_path)) for n in OBJECT_NAMES}
     folder = {n: generate_object_set(n, root=tmp_path) for n in OBJECT_NAMES}
+    tables = {n: load_object_set(f) for n, f in folder.items()}
     assert list(tables["convex_sized"]) == list(tables["convex"])
     factors = []
     for model_id in tables["convex"]:
