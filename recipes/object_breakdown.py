@@ -33,17 +33,16 @@ from __future__ import annotations
 import argparse
 import csv
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import torch
-from tensordict import TensorDictBase
-from torchrl.envs import EnvBase
 
 from torchrl_drs.artifact import load_reward
 from torchrl_drs.builders import make_env
 from torchrl_drs.inspection import agent_policy, compose_task_config
 from torchrl_drs.modules import StageDiscriminator
+from torchrl_drs.rollouts import rollout_first_episodes
 
 #: object-height bin edges (m): below 3 cm, 3-4.5 cm, 4.5 cm and above
 HEIGHT_BINS = (0.03, 0.045)
@@ -97,43 +96,6 @@ def object_size_table(sizes: dict[str, dict[str, dict[str, float]]]) -> str:
             cols.append(" / ".join(fmt.format(float(v)) for v in q))
         lines.append(f"| {name} | {len(table)} | " + " | ".join(cols) + " |")
     return "\n".join(lines)
-
-
-def rollout_by_object(
-    env: EnvBase,
-    policy: Callable[[TensorDictBase], TensorDictBase],
-    episodes: int,
-    horizon: int,
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, list[str]]:
-    """Each env's first episode per round, new models every round, and the model of each.
-
-    The same loop as :func:`torchrl_drs.metrics.evaluate` (a reconfiguration request
-    before each round's full reset, the models read after it), keeping the episodes.
-
-    Returns:
-        ``(next observations [E, T, D], next stages [E, T], valid [E, T], model ids [E])``.
-    """
-    base = getattr(env, "base_env", env)
-    n_envs = env.batch_size[0]
-    obs, stage, valid, models = [], [], [], []
-    with torch.no_grad():
-        for _ in range(math.ceil(episodes / n_envs)):
-            base.request_reconfigure()
-            td = env.reset()
-            models += [str(m) for m in base.model_ids]
-            roll = env.rollout(
-                horizon, policy, tensordict=td, auto_reset=False, break_when_any_done=False
-            )
-            done = roll["next", "done"].reshape(roll.shape).long()
-            valid.append((done.cumsum(-1) - done) == 0)  # no done strictly before
-            obs.append(roll["next", "observation"].float())
-            stage.append(roll["next", "stage"].reshape(roll.shape).long())
-    return (
-        torch.cat(obs)[:episodes],
-        torch.cat(stage)[:episodes],
-        torch.cat(valid)[:episodes],
-        models[:episodes],
-    )
 
 
 def episode_rows(
@@ -257,13 +219,21 @@ def main(argv: list[str] | None = None) -> None:
         try:
             torch.manual_seed(args.seed)
             policy = agent_policy(args.agent, "pick_place")(env)
-            obs, stage, valid, models = rollout_by_object(
-                env, policy, args.episodes, int(cfg.task.horizon)
+            # new objects every round, as the trainer's evaluation loads them
+            eps = rollout_first_episodes(
+                env,
+                policy,
+                args.episodes,
+                int(cfg.task.horizon),
+                keys=[("next", "observation"), ("next", "stage")],
+                new_models=True,
             )
         finally:
             env.close()
+        obs = eps.rollout["next", "observation"].float()
+        stage = eps.rollout["next", "stage"].reshape(eps.valid.shape).long()
         for model, row in zip(
-            models, episode_rows(disc, obs.cpu(), stage.cpu(), valid.cpu()), strict=True
+            eps.model_ids, episode_rows(disc, obs, stage, eps.valid), strict=True
         ):
             rows.append({"task": task, "model": model, **sizes[task][model], **row})
     print(object_size_table(sizes))

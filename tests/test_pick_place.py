@@ -417,6 +417,30 @@ def test_an_env_that_keeps_its_models_gets_new_ones_by_truncation_and_in_evaluat
     env.close()
 
 
+def test_first_episodes_record_each_episodes_model():
+    """The rollout behind evaluation and the per-object recipes: one model per episode, in order."""
+    from torchrl_drs.builders import make_env
+    from torchrl_drs.envs.toy.point_pick_place import PointPickPlaceEnv
+    from torchrl_drs.rollouts import rollout_first_episodes
+
+    keep = ["task.env.reconfiguration_freq=0", "task.env.max_episode_steps=50"]
+    env = make_env(_cfg("learn", "task=pick_place_test", *keep), 2, seed=0)
+    base = env.base_env
+    env.reset()
+    held = base.model_ids
+    eps = rollout_first_episodes(env, None, 5, 3, keys=[("next", "stage")], new_models=False)
+    # 3 rounds of 2 envs, cut to 5; the env kept its models: the same pair every round
+    assert eps.model_ids == (held * 3)[:5] and eps.rollout.batch_size == (5, 3)
+    assert list(eps.rollout.keys(True, True)) == [("next", "stage")]
+    eps = rollout_first_episodes(env, None, 6, 3)  # default: new models (a model set)
+    assert eps.model_ids[-2:] == base.model_ids  # the last round's, as the env reports them
+    assert len(set(eps.model_ids)) >= 4 and eps.valid.all()  # 3 steps < 50: no episode ends
+    env.close()
+    point = PointPickPlaceEnv(num_envs=2, seed=0, max_steps=5)
+    with pytest.raises(ValueError, match="cannot load new models"):
+        rollout_first_episodes(point, None, 2, 5, new_models=True)
+
+
 def test_reconfigure_every_is_checked():
     from torchrl_drs.envs import ManiSkillEnv
 

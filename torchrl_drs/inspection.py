@@ -49,6 +49,7 @@ from torchrl_drs.diagnostics import (
 )
 from torchrl_drs.modules import StageDiscriminator
 from torchrl_drs.reward import stage_reward
+from torchrl_drs.rollouts import rollout_first_episodes
 
 __all__ = [
     "POLICIES",
@@ -204,8 +205,10 @@ def rollout_episodes(
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """The first episode of every env of a batched env, ``episodes`` of them in all.
 
-    Rolls ``horizon`` steps per round (auto-reset, rounds until enough episodes) and
-    keeps each env's steps up to and including its first ``done``.
+    Rolls ``horizon`` steps per round (rounds until enough episodes) and keeps each
+    env's steps up to and including its first ``done``
+    (:func:`~torchrl_drs.rollouts.rollout_first_episodes`; the env's models are left
+    as it loads them).
 
     Returns:
         ``(next observations [E, T, obs_dim], next stages [E, T], valid [E, T])``.
@@ -221,22 +224,16 @@ def rollout_episodes(
         >>> obs.shape, valid.sum(-1).tolist()
         (torch.Size([3, 5, 12]), [5, 5, 5])
     """
-    n_envs = env.batch_size[0] if env.batch_size else 1
-    obs, stage, valid = [], [], []
-    with torch.no_grad():
-        for _ in range(math.ceil(episodes / n_envs)):
-            roll = env.rollout(horizon, policy, break_when_any_done=False, auto_reset=True)
-            if not env.batch_size:
-                roll = roll.unsqueeze(0)
-            done = roll["next", "done"].reshape(roll.shape).long()
-            valid.append(((done.cumsum(-1) - done) == 0).cpu())  # no done strictly before
-            obs.append(roll["next", "observation"].float().cpu())
-            stage.append(roll["next", "stage"].reshape(roll.shape).long().cpu())
-    return (
-        torch.cat(obs)[:episodes],
-        torch.cat(stage)[:episodes],
-        torch.cat(valid)[:episodes],
+    eps = rollout_first_episodes(
+        env,
+        policy,
+        episodes,
+        horizon,
+        keys=[("next", "observation"), ("next", "stage")],
+        new_models=False,
     )
+    stage = eps.rollout["next", "stage"].reshape(eps.valid.shape).long()
+    return eps.rollout["next", "observation"].float(), stage, eps.valid
 
 
 # ---------------------------------------------------------------------- the picture

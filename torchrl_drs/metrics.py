@@ -25,6 +25,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from torchrl_drs.config import config_error
+from torchrl_drs.rollouts import rollout_first_episodes
 
 __all__ = [
     "PHASES",
@@ -57,6 +58,9 @@ PHASES = (
 )
 
 T = TypeVar("T")
+
+#: what :func:`evaluate` reads of its rollouts
+_EVAL_KEYS = (("next", "stage"), ("next", "reward"), ("next", "episode_return"))
 
 
 def timed(phase: str, iterable: Iterable[T]) -> Iterator[T]:
@@ -276,38 +280,15 @@ def evaluate(
         >>> evaluate(make_env(cfg, 2, seed=0), agent.policy, 4, 100, ["success"])  # doctest: +SKIP
         {'eval/episodes': 4.0, 'eval/success_rate': 0.25, 'eval/return': 0.25}
     """
-    n_envs = env.batch_size[0] if env.batch_size else 1
-    highest, returns, env_returns, models = [], [], [], set()
-    base = getattr(env, "base_env", env)
-    # an env with a model set gets new models every round: one that never reconfigures
-    # on its own (a GPU env) would run every evaluation on the same n_envs models, and
-    # one that reconfigures every few episodes (the CPU configs: 4) on a handful
-    renew = hasattr(base, "request_reconfigure") and any(m is not None for m in base.model_ids)
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        for r in range(math.ceil(episodes / n_envs)):
-            if renew:
-                base.request_reconfigure()
-            td = env.reset()  # what rollout's auto_reset does, so the models can be read
-            ids = getattr(base, "model_ids", None)
-            models.update(m for m in (ids or [])[: episodes - r * n_envs] if m is not None)
-            roll = env.rollout(
-                horizon, policy, tensordict=td, auto_reset=False, break_when_any_done=False
-            )
-            done = roll["next", "done"].squeeze(-1)
-            # steps of each env's first episode: no done strictly before
-            first = (done.long().cumsum(-1) - done.long()) == 0
-            stage = roll["next", "stage"].squeeze(-1)
-            highest.append(torch.where(first, stage, 0).amax(-1).cpu())
-            returns.append((roll["next", "reward"].squeeze(-1) * first).sum(-1).cpu())
-            if ("next", "episode_return") in roll.keys(True):  # the env's own running return
-                last = (first.long().sum(-1, keepdim=True) - 1).clamp_min(0)  # first episode's end
-                env_ret = roll["next", "episode_return"].reshape(first.shape).float()
-                env_returns.append(env_ret.gather(-1, last).squeeze(-1).cpu())
-    h = torch.cat(highest)[:episodes]
-    out = reach_metrics("eval", h, names)
-    out["eval/return"] = torch.cat(returns)[:episodes].mean().item()
-    if env_returns:
-        out["eval/env_return"] = torch.cat(env_returns)[:episodes].mean().item()
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        eps = rollout_first_episodes(env, policy, episodes, horizon, keys=_EVAL_KEYS)
+    roll, first = eps.rollout, eps.valid
+    stage = roll["next", "stage"].reshape(first.shape)
+    out = reach_metrics("eval", torch.where(first, stage, 0).amax(-1), names)
+    out["eval/return"] = (roll["next", "reward"].reshape(first.shape) * first).sum(-1).mean().item()
+    if ("next", "episode_return") in roll.keys(True):  # the env's own running return
+        out["eval/env_return"] = eps.at_end(("next", "episode_return")).float().mean().item()
+    models = {m for m in eps.model_ids if m is not None}
     if models:
         out["eval/models"] = float(len(models))
     return out
