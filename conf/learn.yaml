@@ -2,7 +2,7 @@
 defaults:
   - base
   - task: pick_cube
-  - objects: null       # pick_place family only: objects=generated|ycb|egad
+  - objects: null       # pick_place family only: objects=generated|generated_sized|ycb|egad
   - algo: sac
   - reward: drs
   - logger: csv

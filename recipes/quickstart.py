@@ -18,7 +18,7 @@ What it does, top to bottom:
 The parts are the trainer's own, from the same builders (``torchrl_drs.builders``)
 and config (``conf/learn.yaml`` with ``reward=drs``; the task is this script's).
 
-Run ``bash scripts/main.sh`` (or ``.venv/bin/python recipes/quickstart.py --help``).
+Run ``.venv/bin/python recipes/quickstart.py`` (``--help`` lists its options).
 """
 
 from __future__ import annotations

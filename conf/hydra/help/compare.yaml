@@ -21,7 +21,7 @@ footer: |
 template: |
   ${hydra.help.header}
   Config groups (pick one with group=option):
-    experiment   a family's comparison: main, point_pick_place, navigation
+    experiment   a family's comparison: main, point_pick_place, point_ablations, navigation, halfcheetah
 
   $APP_CONFIG_GROUPS
   ${hydra.help.footer}

@@ -12,7 +12,7 @@ header: |
 footer: |
   Examples:
     drs-learn task=point_pick_place_train algo=sac_cpu demos=demos.pt total_steps=600000
-    drs-learn task=pick_place_train algo=sac_cpu demos=demos/pick_place_train.h5 device=cuda
+    drs-learn task=pick_place_train algo=sac demos=demos/pick_place_train.h5 device=cuda
     drs-learn -m seed=0,1,2 task=navigation_train algo=dqn reward=one_stage total_steps=300000
 
   Results: outputs/learn/<task>/<reward>/seed<seed>/<time>/ (config.yaml, metrics.csv,
@@ -23,9 +23,11 @@ template: |
   ${hydra.help.header}
   Config groups (pick one with group=option):
     task     the task family and split (env, stage indicators, horizon)
-    algo     the agent: sac (the paper's, GPU-sized), sac_cpu (CPU-sized), dqn
-    reward   drs, sum_tanh, one_stage (learned); dense, sparse, semi_sparse, stage_offset
-    objects  pick_place object set: generated (offline), ycb, egad
+    algo     the agent: sac (the paper's, GPU-sized), sac_cpu (CPU-sized, pure-torch tasks),
+             sac_sim / sac_sim_utd1 (CPU-sized for a simulator-bound env: ManiSkill), dqn
+    reward   drs, sum_tanh, one_stage, gail_stages (learned); dense, sparse, semi_sparse, stage_offset
+    objects  pick_place object set: generated (offline), generated_sized (offline; test
+             shapes at the training sizes), ycb, egad
     logger   csv (always written), wandb, tensorboard
 
   $APP_CONFIG_GROUPS
