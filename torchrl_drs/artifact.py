@@ -42,7 +42,18 @@ REWARD_FORMAT = "torchrl_drs.reward/1"
 
 
 class RewardCompatibilityError(ValueError):
-    """A reward artifact does not fit the env it is asked to reward."""
+    """A reward artifact does not fit the env it is asked to reward.
+
+    Examples:
+        >>> import torch
+        >>> from torchrl.data import Bounded, Composite, Unbounded
+        >>> spec = Composite(observation=Unbounded(shape=(12,)),
+        ...                  stage=Bounded(0, 3, shape=(1,), dtype=torch.long))
+        >>> check_compatible({"obs_dim": 12, "n_stages": 2}, spec)  # a K=2 reward, a K=3 env
+        Traceback (most recent call last):
+        ...
+        torchrl_drs.artifact.RewardCompatibilityError: Number of stages mismatch: the reward has K=2 stages, the env's stage index runs 0..3 (K=3).
+    """
 
 
 def _versions() -> dict[str, str]:

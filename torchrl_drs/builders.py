@@ -609,6 +609,20 @@ class VerifiedCheckpointer(RunCheckpointer):
     has published it and before older ones are pruned, so a kill at any moment leaves
     at least one checkpoint a resume (:func:`torchrl_drs.rundir.find_intact_checkpoint`)
     can verify.
+
+    Examples:
+        >>> import tempfile
+        >>> from torchrl_drs.rundir import find_intact_checkpoint, verify_checkpoint
+        >>> d = Path(tempfile.mkdtemp())
+        >>> ckpt = VerifiedCheckpointer(Checkpoint(net=torch.nn.Linear(2, 1)), directory=d,
+        ...                             interval=10, keep_last=2)
+        >>> for step in (10, 20, 30):
+        ...     _ = ckpt.save(step)
+        >>> sorted(p.name for p in d.iterdir())  # the newest two, each with its manifest
+        ['checkpoint-000000000020', 'checkpoint-000000000030']
+        >>> newest = find_intact_checkpoint(d)
+        >>> newest.name, verify_checkpoint(newest)
+        ('checkpoint-000000000030', [])
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:

@@ -25,7 +25,21 @@ CONFIG_PATH = "pkg://torchrl_drs.conf"
 
 
 def run(cfg: DictConfig) -> float:
-    """Trains one phase; returns the final evaluation success rate (NaN without evaluation)."""
+    """Trains one phase; returns the final evaluation success rate (NaN without evaluation).
+
+    The Hydra task function of ``drs-learn`` and ``drs-reuse``; a config that cannot
+    work is refused before anything is built.
+
+    Examples:
+        >>> from torchrl_drs.comparison import compose_phase
+        >>> cfg = compose_phase("learn", ["task=navigation_train", "algo=dqn", "total_steps=2000"])
+        >>> run(cfg)  # doctest: +SKIP
+        0.5
+        >>> run(compose_phase("learn", ["task=navigation_train", "algo=dqn", "total_steps=0"]))
+        Traceback (most recent call last):
+        ...
+        torchrl_drs.config.ConfigError: config key 'total_steps': expected a positive integer, got 0.
+    """
     from torchrl_drs.trainer import train
 
     return float(train(cfg).get("eval/success_rate", float("nan")))
@@ -78,7 +92,23 @@ _compare_app = hydra.main(version_base=None, config_path=CONFIG_PATH, config_nam
 
 
 def compare() -> Any:
-    """``drs-compare``: the comparison sweep over ``conf/compare.yaml`` (:mod:`torchrl_drs.comparison`)."""
+    """``drs-compare``: the comparison sweep over ``conf/compare.yaml`` (:mod:`torchrl_drs.comparison`).
+
+    Reads its overrides from the command line (``sys.argv``); an override of a moved
+    config key exits with the key's new name before Hydra starts.
+
+    Examples:
+        >>> import sys
+        >>> from unittest import mock
+        >>> argv = ["drs-compare", "experiment=navigation", "rewards=drs,sparse", "seed=0,1"]
+        >>> with mock.patch.object(sys, "argv", argv):
+        ...     compare()  # doctest: +SKIP
+        >>> with mock.patch.object(sys, "argv", ["drs-compare", "algo.num_envs=8"]):
+        ...     compare()
+        Traceback (most recent call last):
+        ...
+        SystemExit: error: config key 'algo.num_envs': expected no value (the key moved to 'algo.collector.num_envs'), got '8'. Set `algo.collector.num_envs=8` instead (conf/algo/ groups the keys by concern).
+    """
     exit_on_moved_keys(sys.argv[1:])
     # always a sweep (conf/compare.yaml sets hydra.mode: MULTIRUN too); passing --multirun
     # makes Hydra report a bad override as itself, not as "Ambiguous value" of a sweep
@@ -99,7 +129,7 @@ def compare_report(argv: list[str] | None = None) -> None:
     launched from a login node that was left): the jobs' folders hold everything.
 
     Examples:
-        >>> compare_report(["multirun/compare/point_pick_place/2026-01-01_00-00-00"])  # doctest: +SKIP
+        >>> compare_report(["outputs/compare/point_pick_place/2026-01-01_00-00-00"])  # doctest: +SKIP
     """
     from torchrl_drs.comparison_report import write_report
 

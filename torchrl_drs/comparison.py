@@ -62,7 +62,19 @@ LEARN_DIR = "learn"
 
 
 class RunStopped(RuntimeError):
-    """A phase stopped before its budget (a stop signal); its checkpoint is on disk."""
+    """A phase stopped before its budget (a stop signal); its checkpoint is on disk.
+
+    Raised by :func:`run_phase` for the phase that the signal stopped, and by
+    :func:`run_comparison_job` for every job of the same process queued after it.
+
+    Examples:
+        >>> _STOP["requested"] = True  # what a stop signal leaves behind in a job's process
+        >>> run_comparison_job(OmegaConf.create({"rewards": "drs", "seed": 1}))
+        Traceback (most recent call last):
+        ...
+        torchrl_drs.comparison.RunStopped: not started (drs, seed 1): a stop signal stopped this sweep. Run the same drs-compare command with hydra.sweep.dir=<this sweep's folder> to continue it.
+        >>> _STOP["requested"] = False
+    """
 
 
 def git_commit(path: str | Path | None = None) -> str:
@@ -289,6 +301,25 @@ def run_phase(
 
     Returns:
         the run's final metrics (:func:`torchrl_drs.trainer.train`).
+
+    Examples:
+        >>> overrides = phase_overrides("reuse", task="navigation_test", reward="sparse", seed=0,
+        ...     algo="dqn", steps=2000, eval_every=1000, eval_episodes=10, log_every=1000,
+        ...     checkpoints=1)
+        >>> run_phase("reuse", overrides, "outputs/job/reuse-test")  # doctest: +SKIP
+        >>> import tempfile
+        >>> run_dir = Path(tempfile.mkdtemp()) / "reuse-test"
+        >>> run_dir.mkdir()
+        >>> _ = (run_dir / DONE).write_text(json.dumps({"step": 2000.0, "eval/success_rate": 0.75}))
+        >>> run_phase("reuse", overrides, run_dir)  # finished earlier: not run again
+        [drs-compare] .../reuse-test finished earlier: skipped
+        {'step': 2000.0, 'eval/success_rate': 0.75}
+        >>> (run_dir / DONE).unlink()
+        >>> (run_dir / "checkpoints" / "checkpoint-000000001000").mkdir(parents=True)
+        >>> run_phase("reuse", overrides, run_dir, resume=False)
+        Traceback (most recent call last):
+        ...
+        torchrl_drs.config.ConfigError: config key 'resume': expected true, or an empty run folder, got False. .../reuse-test holds checkpoints of an earlier run. ...
     """
     from torchrl_drs.config import config_error
     from torchrl_drs.trainer import train
@@ -387,6 +418,21 @@ def run_comparison_job(cfg: DictConfig, job_dir: str | Path | None = None) -> di
 
     Returns:
         ``{"<variant>/success_rate": final greedy success, ...}``.
+
+    Examples:
+        >>> import tempfile
+        >>> cfg = compose_phase("compare", ["experiment=navigation", "rewards=sparse", "seed=0"])
+        >>> run_comparison_job(cfg, "outputs/compare/navigation/sparse-seed0")  # doctest: +SKIP
+        >>> job = Path(tempfile.mkdtemp()) / "sparse-seed0"  # a job whose reuse run finished
+        >>> (job / reuse_dir("test")).mkdir(parents=True)
+        >>> _ = (job / reuse_dir("test") / DONE).write_text(json.dumps({"eval/success_rate": 0.9}))
+        >>> run_comparison_job(cfg, job)
+        [drs-compare] .../sparse-seed0/reuse-test finished earlier: skipped
+        [drs-compare] sparse-seed0: test/success_rate 0.90
+        {'test/success_rate': 0.9}
+        >>> record = json.loads((job / JOB_FILE).read_text())  # what the report reads
+        >>> record["reward"], record["learned"], record["tasks"]["test"]
+        ('sparse', False, 'navigation_test')
     """
     if _STOP["requested"]:
         raise RunStopped(

@@ -75,6 +75,18 @@ def read_eval(run_dir: str | Path, key: str = "eval/success_rate") -> Curve:
     """Steps and values of one evaluation column of a run's ``metrics.csv``.
 
     The final evaluation, logged at the same step as the last periodic one, replaces it.
+
+    Examples:
+        >>> import tempfile
+        >>> run = Path(tempfile.mkdtemp())
+        >>> rows = [["step", "train/loss", "eval/success_rate"],
+        ...         [0, "", 0.0], [500, 1.5, ""], [1000, "", 0.5], [1000, "", 0.625]]
+        >>> with (run / "metrics.csv").open("w", newline="") as f:
+        ...     csv.writer(f).writerows(rows)
+        >>> read_eval(run)  # the final evaluation at step 1000 replaces the periodic one
+        ([0, 1000], [0.0, 0.625])
+        >>> read_eval(run, "train/loss")
+        ([500], [1.5])
     """
     steps: list[int] = []
     values: list[float] = []
@@ -96,6 +108,16 @@ def fingerprint(run_dir: str | Path) -> dict[str, float]:
     Losses, sampled rewards and discriminator statistics change with any change of a
     run's numerics, long before its success rates do: what the published-row check
     compares besides the table.
+
+    Examples:
+        >>> import tempfile
+        >>> run = Path(tempfile.mkdtemp())
+        >>> rows = [["step", "train/loss", "disc/acc", "eval/success_rate"],
+        ...         [0, 2.0, 0.5, 0.0], [500, 1.5, "", 0.25]]
+        >>> with (run / "metrics.csv").open("w", newline="") as f:
+        ...     csv.writer(f).writerows(rows)
+        >>> fingerprint(run)
+        {'train/loss': 3.5, 'disc/acc': 0.5}
     """
     sums: dict[str, float] = {}
     with (Path(run_dir) / "metrics.csv").open() as f:
@@ -107,7 +129,22 @@ def fingerprint(run_dir: str | Path) -> dict[str, float]:
 
 
 def read_jobs(sweep_dir: str | Path) -> list[dict[str, Any]]:
-    """The ``job.json`` of every job folder of a sweep, in the sweep's job order."""
+    """The ``job.json`` of every job folder of a sweep, in the sweep's job order.
+
+    Examples:
+        >>> import tempfile
+        >>> sweep = Path(tempfile.mkdtemp())
+        >>> for num, (reward, seed) in enumerate([("drs", 0), ("sparse", 0), ("drs", 1)]):
+        ...     (sweep / f"{reward}-seed{seed}").mkdir()
+        ...     _ = (sweep / f"{reward}-seed{seed}" / JOB_FILE).write_text(
+        ...         json.dumps({"job_num": num, "reward": reward, "seed": seed}))
+        >>> [(j["reward"], j["seed"], j["dir"].name) for j in read_jobs(sweep)]
+        [('drs', 0, 'drs-seed0'), ('sparse', 0, 'sparse-seed0'), ('drs', 1, 'drs-seed1')]
+        >>> read_jobs(sweep / "drs-seed0")
+        Traceback (most recent call last):
+        ...
+        FileNotFoundError: .../drs-seed0: no job folder with job.json; is it a drs-compare sweep folder?
+    """
     jobs = []
     for path in sorted(Path(sweep_dir).glob(f"*/{JOB_FILE}")):
         job = json.loads(path.read_text())
@@ -189,6 +226,17 @@ def metric_table(
     """Markdown: per reward, final success, steps to each threshold (per seed), AUC, final reach.
 
     ``reach`` maps a reward to its final per-stage reach rates (stage -> one value per seed).
+
+    Examples:
+        >>> curves = {"drs": [([0, 10, 20], [0.0, 0.5, 1.0]), ([0, 10, 20], [0.0, 0.0, 0.5])],
+        ...           "sparse": [([0, 10, 20], [0.0, 0.0, 0.0]), ([0, 10, 20], [0.0, 0.0, 0.0])]}
+        >>> reach = {"drs": {"grasped": [1.0, 0.75]}, "sparse": {"grasped": [0.25, 0.0]}}
+        >>> for line in metric_table(curves, thresholds=(0.5,), reach=reach):
+        ...     print(line)
+        | reward | final success | steps to 50% (per seed) | area under curve | final reach grasped |
+        |---|---|---|---|---|
+        | drs | 0.75 +- 0.25 | 10, 20 | 0.33 +- 0.17 | 0.88 +- 0.12 |
+        | sparse | 0.00 +- 0.00 | never, never | 0.00 +- 0.00 | 0.12 +- 0.12 |
     """
     stages = list(next(iter(reach.values()))) if reach else []
     head = ["reward", "final success"]
@@ -282,7 +330,16 @@ def _signed(values: Sequence[float]) -> str:
 
 # --------------------------------------------------------------------- pictures
 def plot_curves(curves: Mapping[str, Sequence[Curve]], path: str | Path, title: str) -> Path:
-    """Mean +- std of each reward's greedy success curve over seeds (like the paper's figures)."""
+    """Mean +- std of each reward's greedy success curve over seeds (like the paper's figures).
+
+    Examples:
+        >>> import tempfile
+        >>> curves = {"drs": [([0, 10, 20], [0.0, 0.5, 1.0]), ([0, 10, 20], [0.0, 0.25, 0.75])],
+        ...           "sparse": [([0, 10, 20], [0.0, 0.0, 0.0]), ([0, 10, 20], [0.0, 0.0, 0.25])]}
+        >>> png = plot_curves(curves, Path(tempfile.mkdtemp()) / "curves_test.png", "point_pick_place")
+        >>> png.name, png.stat().st_size > 0
+        ('curves_test.png', True)
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -312,7 +369,18 @@ def plot_curves(curves: Mapping[str, Sequence[Curve]], path: str | Path, title: 
 def plot_navigation_reward_map(
     reward_path: str | Path, path: str | Path, goal: tuple[int, int] = (8, 13)
 ) -> Path:
-    """The learned reward r(s') of moving from each cell of map B with each action, for one goal."""
+    """The learned reward r(s') of moving from each cell of map B with each action, for one goal.
+
+    Examples:
+        >>> import tempfile
+        >>> from torchrl_drs import StageDiscriminator, save_reward
+        >>> d = Path(tempfile.mkdtemp())
+        >>> reward = save_reward(d / "reward.pt", StageDiscriminator(13, 1).mark_all_trained(),
+        ...                      task_family="navigation")  # navigation: 13 features, K=1
+        >>> png = plot_navigation_reward_map(reward, d / "reward_map.png")
+        >>> png.name, png.stat().st_size > 0
+        ('reward_map.png', True)
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -439,6 +507,39 @@ def write_report(
         wall_s: the sweep's wall time, written beside the command.
         pictures: draw the reward pictures (needs the learned rewards' task envs).
         verbose: print the report.
+
+    Examples:
+        >>> write_report("outputs/compare/point_pick_place/2026-01-01_00-00-00")  # doctest: +SKIP
+
+        A sweep of two baseline rewards, one seed, reused on the test variant:
+
+        >>> import tempfile
+        >>> sweep = Path(tempfile.mkdtemp())
+        >>> config = {"agent": "sac_cpu", "tasks": {"train": "point_pick_place_train"},
+        ...     "demos": {"count": 0}, "learn": {"steps": 0}, "reuse": {"steps": 20},
+        ...     "eval": {"episodes": 8, "every": 10}, "thresholds": [0.5]}
+        >>> for num, (reward, curve) in enumerate([("dense", [0.0, 0.5, 1.0]), ("sparse", [0.0, 0.0, 0.25])]):
+        ...     job = sweep / f"{reward}-seed0"
+        ...     (job / "reuse-test").mkdir(parents=True)
+        ...     with (job / "reuse-test" / "metrics.csv").open("w", newline="") as f:
+        ...         csv.writer(f).writerows([["step", "eval/success_rate"], *zip([0, 10, 20], curve)])
+        ...     _ = (job / JOB_FILE).write_text(json.dumps({"family": "point_pick_place",
+        ...         "reward": reward, "seed": 0, "job_num": num, "learned": False,
+        ...         "variants": ["test"], "tasks": {"test": "point_pick_place_test"},
+        ...         "config": config, "commit": "abc1234"}))
+        >>> results = write_report(sweep, pictures=False, verbose=False)
+        >>> for line in results.read_text().splitlines():
+        ...     if line.startswith("| "):
+        ...         print(line)
+        | reward | final success | steps to 50% (per seed) | area under curve | final reach grasped | final reach placed |
+        | dense | 1.00 +- 0.00 | 10 | 0.50 +- 0.00 | n/a | n/a |
+        | sparse | 0.25 +- 0.00 | never | 0.08 +- 0.00 | n/a | n/a |
+        | env steps | dense | sparse |
+        | 0 | 0.00 +- 0.00 | 0.00 +- 0.00 |
+        | 10 | 0.50 +- 0.00 | 0.00 +- 0.00 |
+        | 20 | 1.00 +- 0.00 | 0.25 +- 0.00 |
+        >>> sorted(p.name for p in sweep.iterdir() if p.is_file())
+        ['curves_test.png', 'results.md', 'rows.json']
     """
     sweep_dir = Path(sweep_dir)
     jobs = read_jobs(sweep_dir)
@@ -615,6 +716,7 @@ class CompareReport(Callback):
         self._t0 = time.perf_counter()
 
     def on_multirun_end(self, config: DictConfig, **kwargs: Any) -> None:
+        """Writes the sweep's report (:func:`write_report`) with the command that made it and its wall time."""
         import time
 
         # the launcher and its settings belong to the command; the sweep folder does not

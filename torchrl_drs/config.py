@@ -57,7 +57,20 @@ _ABSENT = object()
 
 
 class ConfigError(ValueError):
-    """A config value is wrong; the message names the key, the value and the fix."""
+    """A config value is wrong; the message names the key, the value and the fix.
+
+    A ``ValueError``: :func:`validate_config` raises it before any training, and the
+    console commands print its message.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> validate_config(OmegaConf.create({"phase": "evaluate", "total_steps": 1000}))
+        Traceback (most recent call last):
+        ...
+        torchrl_drs.config.ConfigError: config key 'phase': expected 'learn' or 'reuse', got 'evaluate'.
+        >>> issubclass(ConfigError, ValueError)
+        True
+    """
 
 
 def config_error(key: str, value: Any, expected: str, fix: str = "") -> ConfigError:

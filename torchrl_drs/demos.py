@@ -36,7 +36,20 @@ _ALLOWED_GLOBALS = {
 
 
 class UnsafePickleError(pickle.UnpicklingError):
-    """A pickle asked for something other than plain numpy arrays."""
+    """A pickle asked for something other than plain numpy arrays.
+
+    Raised while a demo file is read (:func:`restricted_load`,
+    :func:`load_reference_demos`), before anything the pickle names can run.
+
+    Examples:
+        >>> import os, pickle, tempfile
+        >>> with tempfile.NamedTemporaryFile(suffix=".pkl") as f:
+        ...     _ = f.write(pickle.dumps([{"observations": [os.system]}])); f.flush()
+        ...     load_reference_demos(f.name)
+        Traceback (most recent call last):
+        ...
+        torchrl_drs.demos.UnsafePickleError: Refusing to load posix.system: this file may run code when unpickled. Only numpy arrays, lists, dicts and numbers are accepted in demo files.
+    """
 
 
 class _NumpyOnlyUnpickler(pickle.Unpickler):

@@ -155,6 +155,19 @@ class EpisodeRewards:
         stage: their stages ``[E, T]`` (int64; ``-1`` at padding).
         reward: the learned reward ``[E, T]`` (NaN at padding).
         valid: bool ``[E, T]``.
+
+    Examples:
+        >>> disc = StageDiscriminator(obs_dim=4, n_stages=2).mark_all_trained()
+        >>> valid = torch.tensor([[True, True, True], [True, True, False]])  # 3 and 2 steps
+        >>> ep = EpisodeRewards.from_padded(disc, torch.zeros(2, 3, 4),
+        ...                                 torch.tensor([[0, 1, 2], [0, 0, 0]]), valid)
+        >>> ep.n_episodes, ep.stage.tolist(), ep.reward.isnan().tolist()
+        (2, [[0, 1, 2], [0, 0, -1]], [[False, False, False], [False, False, True]])
+        >>> ep.reward[0, 2].item()  # stage K: success, exactly -1
+        -1.0
+        >>> obs, stage = ep.states()
+        >>> obs.shape, stage.tolist()
+        (torch.Size([5, 4]), [0, 1, 2, 0, 0])
     """
 
     obs: torch.Tensor
@@ -288,6 +301,17 @@ def plot_rewards(
         title (str): the figure's title.
         notes (dict, optional): panel label -> lines written in red inside that panel
             (e.g. which heads are saturated there).
+
+    Examples:
+        >>> import tempfile
+        >>> disc = StageDiscriminator(obs_dim=4, n_stages=2).mark_all_trained()
+        >>> ep = EpisodeRewards.from_padded(disc, torch.randn(2, 5, 4),
+        ...     torch.tensor([[0, 0, 1, 1, 2], [0, 0, 0, 1, 1]]), torch.ones(2, 5, dtype=torch.bool))
+        >>> png = plot_rewards(Path(tempfile.mkdtemp()) / "reward.png", [("random policy", ep)],
+        ...                    ["grasped", "success"], title="a toy reward",
+        ...                    notes={"random policy": ["head 0: at its floor on 95% of stage-0 states"]})
+        >>> png.name, png.stat().st_size > 0
+        ('reward.png', True)
     """
     import matplotlib
 
@@ -370,6 +394,18 @@ class InspectionReport:
         warnings: the WARNING lines.
         table: the markdown written to ``inspect.md``.
         png, markdown: the files written.
+
+    Examples:
+        >>> report = inspect_artifact("outputs/learn/.../reward.pt", "pick_place_train")  # doctest: +SKIP
+        >>> report = InspectionReport(  # the fields of a report, by hand
+        ...     stage_names=["grasped", "success"], trained=torch.tensor([True, True]),
+        ...     policy_counts=torch.tensor([95, 5]), saturation_policy=torch.tensor([0.97, 0.0]),
+        ...     logits_policy=torch.tensor([[-8.0, -3.5], [0.2, 0.6]]))
+        >>> [name for name, sat in zip(report.stage_names, report.saturation_policy.tolist())
+        ...  if sat > SATURATION_WARNING]  # heads whose reward term is flat
+        ['grasped']
+        >>> report.warnings, report.png
+        ([], None)
     """
 
     stage_names: list[str]
@@ -556,6 +592,23 @@ def inspect_artifact(
     Raises:
         RewardCompatibilityError: the artifact does not fit the task (family,
             observation layout, number of stages, indicator names).
+
+    Examples:
+        >>> import tempfile
+        >>> from torchrl_drs import save_reward
+        >>> d = Path(tempfile.mkdtemp())
+        >>> reward = save_reward(d / "reward.pt", StageDiscriminator(12, 3).mark_all_trained(),
+        ...     indicator_names=["grasped", "placed"], task_family="point_pick_place")
+        >>> report = inspect_artifact(reward, "point_pick_place_train", episodes=2, verbose=False)
+        >>> report.stage_names, report.warnings  # a fresh reward: no head at its floor
+        (['grasped', 'placed', 'success'], [])
+        >>> sorted(p.name for p in (d / "inspect").iterdir())
+        ['inspect.md', 'reward.png']
+        >>> other = save_reward(d / "other.pt", StageDiscriminator(7, 3), task_family="point_pick_place")
+        >>> inspect_artifact(other, "point_pick_place_train", episodes=2)
+        Traceback (most recent call last):
+        ...
+        torchrl_drs.artifact.RewardCompatibilityError: Observation size mismatch for 'observation': the reward was trained on 7 features, the env gives 12. ...
     """
     from torchrl_drs.builders import load_demos, make_env
 

@@ -57,11 +57,32 @@ _CHUNK = 1 << 20
 
 
 class RunDirLockedError(RuntimeError):
-    """Another live process holds the run directory."""
+    """Another live process holds the run directory.
+
+    Examples:
+        >>> import tempfile
+        >>> run_dir = tempfile.mkdtemp()
+        >>> with RunDirLock(run_dir):  # a run is writing run_dir
+        ...     RunDirLock(run_dir).acquire()  # a second one starts there
+        Traceback (most recent call last):
+        ...
+        torchrl_drs.rundir.RunDirLockedError: run directory ... is in use by process ... Two processes must not write one run. ...
+    """
 
 
 class UnsafeCheckpointError(pickle.UnpicklingError):
-    """A checkpoint's pickle would import code when torchrl restores it."""
+    """A checkpoint's pickle would import code when torchrl restores it.
+
+    Examples:
+        >>> import os, pickle, tempfile, pathlib
+        >>> ckpt = pathlib.Path(tempfile.mkdtemp()) / "checkpoint-000000000010"
+        >>> (ckpt / "replay_buffer").mkdir(parents=True)
+        >>> _ = (ckpt / "replay_buffer" / "prefetch.pkl").write_bytes(pickle.dumps(os.system))
+        >>> refuse_unsafe_pickles(ckpt)  # a run directory copied from someone else
+        Traceback (most recent call last):
+        ...
+        torchrl_drs.rundir.UnsafeCheckpointError: .../replay_buffer/prefetch.pkl would run code when restored (it references posix.system); ...
+    """
 
 
 class _NoGlobalsUnpickler(pickle.Unpickler):
@@ -218,6 +239,20 @@ def verify_checkpoint(checkpoint: str | os.PathLike) -> list[str]:
     """What is wrong with ``checkpoint`` against its manifest (``[]``: intact).
 
     A missing manifest, a missing or extra file, a size or a CRC-32 that differs.
+
+    Examples:
+        >>> import tempfile, pathlib
+        >>> ckpt = pathlib.Path(tempfile.mkdtemp()) / "checkpoint-000000000010"
+        >>> ckpt.mkdir(); _ = (ckpt / "state.pt").write_bytes(b"weights")
+        >>> verify_checkpoint(ckpt)  # killed before its manifest was written
+        ['drs_manifest.json: missing or unreadable (FileNotFoundError); not known to be complete']
+        >>> _ = write_manifest(ckpt)
+        >>> verify_checkpoint(ckpt)
+        []
+        >>> _ = (ckpt / "state.pt").write_bytes(b"weig")  # truncated by a full disk
+        >>> _ = (ckpt / "extra.pt").write_bytes(b"?")
+        >>> verify_checkpoint(ckpt)
+        ['state.pt: 4 bytes (manifest 7)', 'extra.pt: not in the manifest']
     """
     folder = Path(checkpoint)
     try:

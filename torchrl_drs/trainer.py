@@ -91,7 +91,33 @@ __all__ = [
 
 
 class NonFiniteError(FloatingPointError):
-    """NaN or inf in observations or losses; the run stopped after a checkpoint."""
+    """NaN or inf in observations or losses; the run stopped after a checkpoint.
+
+    :func:`train` raises it with the step, what was not finite and where the last good
+    state is checkpointed; inside the loop :func:`store_batch` and :func:`update_round`
+    raise it where the value appears.
+
+    Examples:
+        >>> train(cfg)  # doctest: +SKIP
+        Traceback (most recent call last):
+        ...
+        torchrl_drs.trainer.NonFiniteError: observation ('next', 'observation') contains NaN or inf at env step 4096; the last good state is checkpointed in .../checkpoints. Check the env's observations and the learning rates.
+        >>> from tensordict import TensorDict
+        >>> from torchrl.data import Bounded, LazyTensorStorage
+        >>> from torchrl_drs.agents import SACAgent
+        >>> agent = SACAgent(3, Bounded(-1.0, 1.0, shape=(2,)), hidden=8, depth=1)
+        >>> rb, state = ReplayBuffer(storage=LazyTensorStorage(16)), RunState()
+        >>> batch = TensorDict(observation=torch.zeros(2, 4, 3), next=TensorDict(
+        ...     observation=torch.full((2, 4, 3), float("nan")), reward=torch.zeros(2, 4, 1),
+        ...     done=torch.zeros(2, 4, 1, dtype=torch.bool), batch_size=[2, 4]), batch_size=[2, 4])
+        >>> try:
+        ...     store_batch(batch, state, agent, rb, LoggingWindow(2, ["success"]))
+        ... except NonFiniteError as err:
+        ...     print(err)
+        observation ('next', 'observation') contains NaN or inf at env step 0
+        >>> state.step, len(rb)  # nothing stored
+        (0, 0)
+    """
 
 
 class _NonFiniteStop(NonFiniteError):

@@ -38,6 +38,7 @@ class TanhLogStd(nn.Module):
         self.log_std_max = log_std_max
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(loc, scale)`` from ``x [..., 2 * A]``: its first half, and the exp of the squashed second half."""
         loc, log_std = x.chunk(2, -1)
         log_std = self.log_std_min + 0.5 * (self.log_std_max - self.log_std_min) * (
             torch.tanh(log_std) + 1

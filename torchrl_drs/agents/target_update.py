@@ -31,6 +31,10 @@ class ForeachSoftUpdate(SoftUpdate):
     """
 
     def step(self) -> None:
+        """Moves every target parameter towards its source by ``tau``, in one foreach lerp.
+
+        Raises ``RuntimeError`` before :meth:`init_` and on a target that is part of a graph.
+        """
         if not self.initialized:
             raise RuntimeError(
                 f"{type(self).__name__} must be initialized (`.init_()`) before calling step()"

@@ -355,7 +355,15 @@ def _module_names() -> dict[str, str]:
 
 
 def family_names() -> list[str]:
-    """Every family that :func:`get_family` can return, without importing any of them."""
+    """Every family that :func:`get_family` can return, without importing any of them.
+
+    Examples:
+        >>> names = family_names()
+        >>> {"navigation", "pick_place", "point_pick_place", "turn_faucet"} <= set(names)
+        True
+        >>> names == sorted(names)
+        True
+    """
     return sorted({*_REGISTRY, *_module_names()})
 
 

@@ -64,7 +64,17 @@ INFO_FILE = "info_pick_v0.json"
 
 
 def object_cache_dir() -> Path:
-    """Where generated sets are cached (``$TORCHRL_DRS_CACHE`` or ``~/.cache/torchrl_drs``)."""
+    """Where generated sets are cached (``$TORCHRL_DRS_CACHE`` or ``~/.cache/torchrl_drs``).
+
+    Examples:
+        >>> from unittest import mock
+        >>> with mock.patch.dict(os.environ, {"TORCHRL_DRS_CACHE": "/data/drs_cache"}):
+        ...     object_cache_dir()
+        PosixPath('/data/drs_cache/objects')
+        >>> with mock.patch.dict(os.environ, {"TORCHRL_DRS_CACHE": ""}):
+        ...     object_cache_dir() == Path.home() / ".cache" / "torchrl_drs" / "objects"
+        True
+    """
     root = os.environ.get("TORCHRL_DRS_CACHE") or Path.home() / ".cache" / "torchrl_drs"
     return Path(root) / "objects"
 

@@ -125,6 +125,17 @@ class OpenCabinetDoorSetEnv(OpenCabinetDoorEnv):
     Args (beyond ManiSkill's): ``cabinets`` (generated | partnet), ``split``
     (train | test), ``model_ids`` (a subset; None: all), ``cabinet_cache`` (where
     generated sets go).
+
+    Examples:
+        >>> from mani_skill.utils.registration import REGISTERED_ENVS
+        >>> REGISTERED_ENVS[ENV_ID].cls is OpenCabinetDoorSetEnv, OpenCabinetDoorSetEnv.min_open_frac
+        (True, 0.9)
+        >>> import gymnasium as gym
+        >>> env = gym.make("OpenCabinetDoorSet-v1", cabinets="generated", split="test",
+        ...                obs_mode="state", control_mode="pd_joint_vel")  # doctest: +SKIP
+        >>> from torchrl_drs.envs import ManiSkillEnv
+        >>> env = ManiSkillEnv("OpenCabinetDoorSet-v1", num_envs=2, control_mode="pd_joint_vel",
+        ...                    cabinets="generated", split="train", max_episode_steps=100)  # doctest: +SKIP
     """
 
     min_open_frac = OPEN_FRACTION

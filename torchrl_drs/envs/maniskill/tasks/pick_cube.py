@@ -32,6 +32,18 @@ def scripted_action(base: Any, phase: Any) -> Any:
 
     See :func:`torchrl_drs.envs.maniskill.tasks.pick_place.scripted_action` (imported
     here, on first call: it imports ManiSkill).
+
+    Examples:
+        >>> FAMILY.scripted_policy is scripted_action  # what drs-demos pick_cube records
+        True
+        >>> FAMILY.make_demos(20, "demos/pick_cube.h5")  # doctest: +SKIP
+        >>> import gymnasium as gym
+        >>> import mani_skill.envs  # doctest: +SKIP
+        >>> env = gym.make("PickCube-v1", obs_mode="state", control_mode="pd_ee_delta_pos")  # doctest: +SKIP
+        >>> _ = env.reset(seed=0)  # doctest: +SKIP
+        >>> action, phase = scripted_action(env.unwrapped, 0)  # one step, from phase 0  # doctest: +SKIP
+        >>> action.shape  # doctest: +SKIP
+        torch.Size([1, 4])
     """
     from torchrl_drs.envs.maniskill.tasks.pick_place import scripted_action as pick_place_action
 

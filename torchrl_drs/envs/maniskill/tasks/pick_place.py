@@ -229,6 +229,17 @@ class PickSingleObjectEnv(PickSingleYCBEnv):
     (where generated sets go), ``num_objects`` (size of a generated set). The robot
     defaults to ``panda`` (ManiSkill's YCB task defaults to the wrist-camera Panda,
     which renders a camera every step).
+
+    Examples:
+        >>> from mani_skill.utils.registration import REGISTERED_ENVS
+        >>> REGISTERED_ENVS[ENV_ID].cls is PickSingleObjectEnv, REGISTERED_ENVS[ENV_ID].max_episode_steps
+        (True, 100)
+        >>> import gymnasium as gym
+        >>> env = gym.make("PickSingleObject-v1", objects="generated", split="test", num_objects=8,
+        ...                obs_mode="state", control_mode="pd_ee_delta_pos")  # doctest: +SKIP
+        >>> from torchrl_drs.envs import ManiSkillEnv
+        >>> env = ManiSkillEnv("PickSingleObject-v1", num_envs=2, control_mode="pd_ee_delta_pos",
+        ...                    objects="generated", split="train", max_episode_steps=100)  # doctest: +SKIP
     """
 
     def __init__(

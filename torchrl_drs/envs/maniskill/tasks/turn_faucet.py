@@ -105,6 +105,17 @@ class TurnFaucetSetEnv(TurnFaucetEnv):
     (train | test), ``model_ids`` (a subset; None: all), ``faucet_cache`` (where
     generated sets go). The robot defaults to ``panda`` (ManiSkill's default,
     the wrist-camera Panda, renders a camera every step).
+
+    Examples:
+        >>> from mani_skill.utils.registration import REGISTERED_ENVS
+        >>> REGISTERED_ENVS[ENV_ID].cls is TurnFaucetSetEnv, TurnFaucetSetEnv.SUPPORTED_REWARD_MODES
+        (True, ['sparse', 'dense', 'normalized_dense', 'none'])
+        >>> import gymnasium as gym
+        >>> env = gym.make("TurnFaucetSet-v1", faucets="generated", split="test",
+        ...                obs_mode="state", control_mode="pd_ee_delta_pose")  # doctest: +SKIP
+        >>> from torchrl_drs.envs import ManiSkillEnv
+        >>> env = ManiSkillEnv("TurnFaucetSet-v1", num_envs=2, control_mode="pd_ee_delta_pose",
+        ...                    faucets="generated", split="train", max_episode_steps=100)  # doctest: +SKIP
     """
 
     SUPPORTED_REWARD_MODES = ["sparse", "dense", "normalized_dense", "none"]
