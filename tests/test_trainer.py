@@ -108,3 +108,39 @@ def test_the_collector_acts_with_the_agents_own_policy(task, algo):
     finally:
         collector.shutdown()
         env.close()
+
+
+def test_the_collector_budgets_are_whole_batches_without_warnings():
+    """A budget that is not a multiple of the batch collects the same whole batches, silently."""
+    import warnings
+
+    from torchrl_drs.agents import make_agent
+    from torchrl_drs.builders import make_collector, make_env, observation_dim
+
+    with initialize_config_module("torchrl_drs.conf", version_base=None):
+        cfg = compose(
+            "learn",
+            overrides=[
+                "task=point_pick_place_train",
+                "algo=sac_cpu",
+                "reward=sparse",
+                "total_steps=50",
+                "algo.collector.train_every=16",
+                "algo.collector.learning_starts=30",
+            ],
+        )
+    env = make_env(cfg, 2, seed=0)
+    agent = make_agent(
+        cfg.algo, observation_dim(env), env.action_spec_unbatched, torch.device("cpu"), 1000
+    )
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        collector = make_collector(cfg, env, agent)
+    try:
+        # torchrl itself would stop at the first batch past 50 and act at random in the
+        # batches that start before 30: 4 batches, the first 2 random
+        assert (collector.total_frames, collector.init_random_frames) == (64, 32)
+        assert sum(batch.numel() for batch in collector) == 64
+    finally:
+        collector.shutdown()
+        env.close()

@@ -764,7 +764,7 @@ def updates_per_round(cfg: DictConfig) -> int:
 
 
 def make_collector(cfg: DictConfig, env: EnvBase, agent: Agent, step: int = 0) -> Collector:
-    """A collector of ``algo.collector.train_every`` env steps per batch, up to ``total_steps`` from ``step``.
+    """A collector of ``algo.collector.train_every`` env steps per batch, from ``step`` to ``total_steps`` rounded up to a whole batch.
 
     Random actions until ``algo.collector.learning_starts``; the collector shares the
     agent's policy module (no copy to sync).
@@ -773,12 +773,21 @@ def make_collector(cfg: DictConfig, env: EnvBase, agent: Agent, step: int = 0) -
         >>> collector = make_collector(cfg, env, agent, step=state.step)  # doctest: +SKIP
     """
     schedule = cfg.algo.collector
+    batch = schedule.train_every
+
+    # The collector works in whole batches: it stops at the first batch boundary at or
+    # past total_frames and acts at random in every batch that starts before
+    # init_random_frames. Passing those boundaries ourselves collects the same frames
+    # without torchrl's two "not a multiple of frames_per_batch" warnings on each run.
+    def whole_batches(frames: int) -> int:
+        return -(-frames // batch) * batch
+
     return Collector(
         env,
         agent.policy,
-        frames_per_batch=schedule.train_every,
-        total_frames=max(cfg.total_steps - step, schedule.train_every),
-        init_random_frames=max(0, schedule.learning_starts - step),
+        frames_per_batch=batch,
+        total_frames=whole_batches(max(cfg.total_steps - step, batch)),
+        init_random_frames=whole_batches(max(0, schedule.learning_starts - step)),
         auto_register_policy_transforms=False,
     )
 
