@@ -86,20 +86,28 @@ def test_overhead_benchmark_reads_the_trainer_phases(rows):
         bench.phase_ms_per_round(renamed, 0)
 
 
+def _env_and_agent(cfg):
+    """A 2-env env of ``cfg``'s task and a fresh agent for it, as train() builds them."""
+    from torchrl_drs.agents import make_agent
+    from torchrl_drs.builders import make_env, observation_dim
+
+    env = make_env(cfg, 2, seed=0)
+    agent = make_agent(
+        cfg.algo, observation_dim(env), env.action_spec_unbatched, torch.device("cpu"), 1000
+    )
+    return env, agent
+
+
 @pytest.mark.parametrize(
     ("task", "algo"), [("point_pick_place_train", "sac_cpu"), ("navigation_train", "dqn")]
 )
 def test_the_collector_acts_with_the_agents_own_policy(task, algo):
     """train() skips the collector's weight sync because the collector holds the agent's policy module."""
-    from torchrl_drs.agents import make_agent
-    from torchrl_drs.builders import make_collector, make_env, observation_dim
+    from torchrl_drs.builders import make_collector
 
     with initialize_config_module("torchrl_drs.conf", version_base=None):
         cfg = compose("learn", overrides=[f"task={task}", f"algo={algo}", "reward=sparse"])
-    env = make_env(cfg, 2, seed=0)
-    agent = make_agent(
-        cfg.algo, observation_dim(env), env.action_spec_unbatched, torch.device("cpu"), 1000
-    )
+    env, agent = _env_and_agent(cfg)
     collector = make_collector(cfg, env, agent)
     try:
         assert collector.policy is agent.policy
@@ -114,8 +122,7 @@ def test_the_collector_budgets_are_whole_batches_without_warnings():
     """A budget that is not a multiple of the batch collects the same whole batches, silently."""
     import warnings
 
-    from torchrl_drs.agents import make_agent
-    from torchrl_drs.builders import make_collector, make_env, observation_dim
+    from torchrl_drs.builders import make_collector
 
     with initialize_config_module("torchrl_drs.conf", version_base=None):
         cfg = compose(
@@ -129,10 +136,7 @@ def test_the_collector_budgets_are_whole_batches_without_warnings():
                 "algo.collector.learning_starts=30",
             ],
         )
-    env = make_env(cfg, 2, seed=0)
-    agent = make_agent(
-        cfg.algo, observation_dim(env), env.action_spec_unbatched, torch.device("cpu"), 1000
-    )
+    env, agent = _env_and_agent(cfg)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         collector = make_collector(cfg, env, agent)
