@@ -23,7 +23,8 @@ tracks") are this script's output::
         --agent <learning run>:pick_place_train --agent <dense reuse run>:pick_place_test
 
 Each ``--agent RUN:TASK`` rolls ``--episodes`` greedy episodes of that run's agent
-(:func:`torchrl_drs.inspection.agent_policy`) on the task's envs. With ``--demos``,
+(:func:`torchrl_drs.inspection.agent_policy`) on the task's envs; ``TASK`` may carry
+Hydra overrides after it (``--agent "RUN:pick_place_test objects=generated_sized"``). With ``--demos``,
 ``--stage-buffers <learning run>/checkpoints/<checkpoint>`` also reads that
 checkpoint's stage buffers and prints the share of head 0's negatives (``B_0``) and
 positives (``B_1..B_K``) near the start pose (``|qpos - q_rest|`` below the 90th
@@ -136,7 +137,12 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("reward", help="a pick-and-place reward artifact (reward.pt)")
     parser.add_argument("--demos", default=None, help="demos of the family (.h5 / .pt)")
-    parser.add_argument("--agent", action="append", default=[], help="RUN_DIR:TASK, repeatable")
+    parser.add_argument(
+        "--agent",
+        action="append",
+        default=[],
+        help='RUN_DIR:TASK, repeatable; TASK may carry overrides: "RUN:pick_place_test objects=generated_sized"',
+    )
     parser.add_argument(
         "--stage-buffers", default=None, help="a learning run's checkpoint folder (with --demos)"
     )
@@ -166,7 +172,8 @@ def main(argv: list[str] | None = None) -> None:
         run, _, task = spec.rpartition(":")
         if not run:
             parser.error(f"--agent: expected RUN_DIR:TASK, got {spec!r}")
-        cfg = compose_task_config(task)
+        name, *overrides = task.split()  # e.g. "pick_place_test objects=generated_sized"
+        cfg = compose_task_config(name, overrides)
         env = make_env(cfg, min(args.episodes, 16), seed=args.seed)
         try:
             torch.manual_seed(args.seed)
