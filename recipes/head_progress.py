@@ -170,7 +170,7 @@ def main(argv: list[str] | None = None) -> None:
         parser.error("--stage-buffers needs --demos (the start pose is read from them)")
     for spec in args.agent:
         run, _, task = spec.rpartition(":")
-        if not run:
+        if not run or not task.strip():
             parser.error(f"--agent: expected RUN_DIR:TASK, got {spec!r}")
         name, *overrides = task.split()  # e.g. "pick_place_test objects=generated_sized"
         cfg = compose_task_config(name, overrides)
