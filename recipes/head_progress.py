@@ -97,8 +97,46 @@ def head0_correlations(
         line += (
             f"; {int(at1.sum())} stage-1 states: corr(h1, -|obj-goal|) "
             f"{spearman(h1, -to_goal):+.2f}, h1 at its floor on {float((h1 < -0.99).float().mean()):.2f}"
+            f", |obj-goal| median {float(to_goal.median()):.3f} m"
         )
+        line += head1_steps(disc, obs, stage, valid)
     return line
+
+
+def head1_steps(
+    disc: StageDiscriminator, obs: torch.Tensor, stage: torch.Tensor, valid: torch.Tensor
+) -> str:
+    """Head 1 along the agent's own moves: consecutive steps ``t, t+1`` both at stage 1.
+
+    The rank correlation of the change in ``tanh D_1`` with the object's move toward the
+    goal (``-(|obj-goal|_{t+1} - |obj-goal|_t)``), and the mean change in ``tanh D_1`` over
+    the steps that moved the object at least 5 mm toward the goal and at least 5 mm away:
+    whether the head's slope, where the agent actually goes, points toward the goal (a
+    correlation over states pooled across episodes does not say that).
+
+    Examples:
+        >>> disc = StageDiscriminator(47, 3).mark_all_trained()
+        >>> obs = torch.randn(2, 6, 47)
+        >>> stage, valid = torch.ones(2, 6, dtype=torch.long), torch.ones(2, 6, dtype=torch.bool)
+        >>> head1_steps(disc, obs, stage, valid).split(":")[0]
+        '; 10 consecutive stage-1 steps'
+    """
+    pairs = valid[:, 1:] & valid[:, :-1] & (stage[:, 1:] == 1) & (stage[:, :-1] == 1)
+    if int(pairs.sum()) < 2:
+        return ""
+    with torch.no_grad():
+        h1 = torch.tanh(disc.logits(obs))[..., 1]
+    dist = obs[..., OBJ_TO_GOAL].norm(dim=-1)
+    dh, toward = (h1[:, 1:] - h1[:, :-1])[pairs], -(dist[:, 1:] - dist[:, :-1])[pairs]
+
+    def mean_dh(mask: torch.Tensor) -> str:
+        return f"{float(dh[mask].mean()):+.3f} ({int(mask.sum())})" if mask.any() else "- (0)"
+
+    return (
+        f"; {int(pairs.sum())} consecutive stage-1 steps: corr(dh1, object's move toward the "
+        f"goal) {spearman(dh, toward):+.2f}, mean dh1 moving >= 5 mm toward "
+        f"{mean_dh(toward >= 0.005)}, >= 5 mm away {mean_dh(toward <= -0.005)}"
+    )
 
 
 def near_start_shares(
