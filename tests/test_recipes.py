@@ -8,11 +8,13 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import pytest
 from hydra import compose, initialize_config_module
 
+from torchrl_drs.rundir import MANIFEST, find_intact_checkpoint
 from torchrl_drs.trainer import ConfigError, validate_config
 
 BIN = Path(sys.executable).parent
@@ -122,9 +124,13 @@ def test_killed_run_resumes_where_it_stopped(tmp_path):
         [str(BIN / "drs-learn"), *args], stdout=log, stderr=subprocess.STDOUT, env=env
     )
     ckpts = tmp_path / "checkpoints"
+    # killed once the 800-step checkpoint is complete (its manifest is written last): a
+    # kill while a checkpoint is still being written leaves it incomplete, and the
+    # resume rightly falls back to the one before
+    complete = ckpts / "checkpoint-000000000800" / MANIFEST
     deadline = time.time() + 240
     while time.time() < deadline:
-        if ckpts.is_dir() and any(p.name == "checkpoint-000000000800" for p in ckpts.iterdir()):
+        if complete.exists():
             break
         if proc.poll() is not None:
             pytest.fail(
@@ -137,9 +143,9 @@ def test_killed_run_resumes_where_it_stopped(tmp_path):
     proc.send_signal(signal.SIGKILL)
     proc.wait()
     killed_rows = read_metrics(tmp_path)
-    last_ckpt = max(
-        int(p.name.split("-")[1]) for p in ckpts.iterdir() if p.name.startswith("checkpoint-")
-    )
+    with warnings.catch_warnings():  # a later checkpoint the kill cut short is skipped
+        warnings.simplefilter("ignore", RuntimeWarning)
+        last_ckpt = int(find_intact_checkpoint(ckpts).name.split("-")[1])
     assert 800 <= last_ckpt < 2400
     out = run("drs-learn", *args, "resume=true")
     assert "resumed from" in out.stdout and f"at env step {last_ckpt}" in out.stdout
