@@ -47,6 +47,12 @@ exactly ``ours/hand-written = X.XX (quartiles A-B)``.
 env's sparse reward stored and sampled, no stage buffers, no discriminator), and
 prints the hand-written loop's own drs/sparse ratio.
 
+``ours`` steps its optimisers with :class:`torchrl_drs.optim.DirectAdam` (torch's
+fused Adam kernel called directly: the same update, less Python per step); the
+hand-written loops use ``torch.optim.Adam(fused=True)``, what a hand-written loop
+would. ``--hand-direct-adam`` gives them ``DirectAdam`` too, which shows the ratio
+without the optimiser step's Python on either side.
+
 Usage (default: 4 rounds, about 3 minutes on an idle core)::
 
     OMP_NUM_THREADS=1 python benchmarks/bench_loop_limit.py
@@ -207,6 +213,12 @@ class HandLoop:
                 self.w2[k], self.b2[k] = lin2.weight[0], lin2.bias[0]
         self.disc_params = [self.w1, self.b1, self.w2, self.b2]
         self.disc_opt = torch.optim.Adam(self.disc_params, lr=float(cfg.reward.disc.lr), fused=True)
+        if args.hand_direct_adam:  # the same update, bitwise (torchrl_drs/optim.py)
+            from torchrl_drs.optim import DirectAdam
+
+            for name in ("q_opt", "actor_opt", "alpha_opt"):
+                setattr(self.sac, name, DirectAdam(getattr(self.sac, name).param_groups))
+            self.disc_opt = DirectAdam(self.disc_opt.param_groups)
         self.trained = torch.zeros(self.K, dtype=torch.bool)
         self.drs = drs  # False: the env's sparse reward, no stage buffers, no discriminator
         self.env_rew = torch.empty(cap, 1)
@@ -408,6 +420,12 @@ def main() -> None:
         action="store_true",
         help="also the hand-written loop without DrS (env sparse reward, no stage buffers, no "
         "discriminator): what DrS costs even written by hand",
+    )
+    parser.add_argument(
+        "--hand-direct-adam",
+        action="store_true",
+        help="the hand-written loops step their optimisers with the library's DirectAdam (as ours "
+        "does) instead of torch's fused Adam: the ratio without the optimiser step's Python",
     )
     args = parser.parse_args()
     if args.measure_from % args.log_every or args.measure_from >= args.total_steps:

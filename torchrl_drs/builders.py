@@ -40,6 +40,7 @@ from torchrl_drs.envs.family import get_family
 from torchrl_drs.metrics import Evaluation
 from torchrl_drs.modules import StageDiscriminator
 from torchrl_drs.objectives import DiscriminatorLoss, NonFiniteSkip, discriminator_step
+from torchrl_drs.optim import DirectAdam
 from torchrl_drs.replay import FilledRowsCheckpointer, GatherStorage, replay_keys
 from torchrl_drs.reward import StageRewardTransform
 from torchrl_drs.rundir import MANIFEST, check_disk_space, tensor_bytes, write_manifest
@@ -421,7 +422,7 @@ def make_reward_learning(
         discriminator=discriminator,
         buffers=StageBuffers(n_stages, capacity=stage_buffer_capacity(cfg), device=device),
         loss=DiscriminatorLoss(discriminator),
-        optimizer=torch.optim.Adam(discriminator.parameters(), lr=dcfg.lr, fused=True),
+        optimizer=DirectAdam(discriminator.parameters(), lr=dcfg.lr),  # fused, bitwise torch's
         early_stop=HeadEarlyStop(
             n_stages, threshold=dcfg.threshold, min_episodes=dcfg.min_episodes
         ),

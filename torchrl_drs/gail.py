@@ -44,6 +44,7 @@ from torchrl.data.replay_buffers.samplers import RandomSampler
 from torchrl.objectives import GAILLoss
 
 from torchrl_drs.objectives import NonFiniteSkip
+from torchrl_drs.optim import DirectAdam
 from torchrl_drs.reward import StageRewardTransform
 
 __all__ = [
@@ -485,7 +486,7 @@ class GAILLearning:
         """GAILLoss over ``discriminator`` (sharing its parameters) and Adam at ``lr``."""
         loss = GAILLoss(discriminator.probability_module(), reduction="mean")
         # GAILLoss holds the module's own Parameter objects: stepping them moves the reward
-        optimizer = torch.optim.Adam(discriminator.parameters(), lr=lr, fused=True)
+        optimizer = DirectAdam(discriminator.parameters(), lr=lr)  # fused, bitwise torch's
         return cls(discriminator, buffers, loss, optimizer, int(batch_size))
 
     def route(self, batch: TensorDictBase) -> None:

@@ -13,6 +13,7 @@ from torchrl.modules import MLP, EGreedyModule, QValueActor
 from torchrl.objectives import DQNLoss
 
 from torchrl_drs.agents.target_update import ForeachSoftUpdate
+from torchrl_drs.optim import DirectAdam
 
 __all__ = ["DQNAgent"]
 
@@ -96,9 +97,8 @@ class DQNAgent(nn.Module):
         )
         self.loss.make_value_estimator(gamma=gamma)
         self.target_updater = ForeachSoftUpdate(self.loss, tau=tau)
-        self.optimizer = torch.optim.Adam(
-            self.loss.parameters(), lr=lr, fused=True
-        )  # faster on CPU
+        # fused Adam (faster on CPU), stepped directly (bitwise torch's: torchrl_drs/optim.py)
+        self.optimizer = DirectAdam(self.loss.parameters(), lr=lr)
 
     @property
     def policy(self) -> TensorDictSequential:

@@ -16,6 +16,7 @@ from torchrl.objectives import group_optimizers
 from torchrl_drs.agents.sac_loss import DirectSACLoss
 from torchrl_drs.agents.target_update import ForeachSoftUpdate
 from torchrl_drs.objectives import NonFiniteSkip
+from torchrl_drs.optim import DirectAdam
 
 __all__ = ["SACAgent", "TanhLogStd"]
 
@@ -162,12 +163,14 @@ class SACAgent(nn.Module):
         self.target_updater = ForeachSoftUpdate(self.loss, tau=tau)
         critic_params = list(self.loss.qvalue_network_params.flatten_keys().values())
         actor_params = list(self.loss.actor_network_params.flatten_keys().values())
-        # fused Adam: 1.09-1.23x per update on CPU (torch's default there is a per-parameter loop)
+        # fused Adam: 1.09-1.23x per update on CPU (torch's default there is a per-parameter
+        # loop); DirectAdam: the same fused step without torch.optim's per-step Python
+        # (bitwise the same update, torchrl_drs/optim.py)
         self._guard = NonFiniteSkip(("loss_actor", "loss_qvalue", "loss_alpha"))
         self.optimizer = group_optimizers(
-            torch.optim.Adam(actor_params, lr=lr, fused=True),
-            torch.optim.Adam(critic_params, lr=lr, fused=True),
-            torch.optim.Adam([self.loss.log_alpha], lr=lr, fused=True),
+            DirectAdam(actor_params, lr=lr),
+            DirectAdam(critic_params, lr=lr),
+            DirectAdam([self.loss.log_alpha], lr=lr),
         )
 
     @property
