@@ -8,8 +8,17 @@ statistics), which move with any change of the numerics. Runs are deterministic 
 CPU (same seed, same numbers, in any process), so the comparison is exact up to the
 CSV's printed precision. A failure means the code changed what the published command
 gives: re-measure and republish the results (and regenerate check.json), or find the
-unintended change. Another CPU model may differ in the last bits of float results and
-so fail here: regenerate check.json on the machine that publishes.
+unintended change.
+
+Float results differ in their last bits between CPUs whose vector instructions
+differ (torch's ``torch.backends.cpu.get_cpu_capability()``: ``AVX2``, ``AVX512``, ...),
+and an RL run turns those bits into different numbers. So ``rows`` are the rows of the
+CPU kind the results were published on (``cpu_capability``, where recorded), and
+``rows_by_cpu_capability`` may add the rows the same published command gives on
+another kind, each recomputed at the commit that published the check (``measured_at``
+in each) to show it is that code's output, not a later change's. The test compares
+against the rows of this machine's kind, and fails, naming the kinds it has, where it
+has none.
 """
 
 from __future__ import annotations
@@ -19,6 +28,7 @@ import math
 from pathlib import Path
 
 import pytest
+import torch
 from test_compare import drs_compare
 
 RESULTS = Path(__file__).resolve().parents[1] / "recipes" / "results"
@@ -54,7 +64,44 @@ def test_there_is_a_published_check() -> None:
 @pytest.mark.parametrize("check", CHECKS, ids=[c.parent.name for c in CHECKS])
 def test_published_row_is_what_the_code_gives(check: Path, tmp_path: Path) -> None:
     stored = json.loads(check.read_text())
+    rows, measured_at = _rows_for_this_cpu(check, stored)
     drs_compare(*stored["overrides"], f"hydra.sweep.dir={tmp_path}")
     new = json.loads((tmp_path / "rows.json").read_text())
-    diffs = _diff(stored["rows"], new)
-    assert not diffs, f"{check} (measured at {stored['measured_at']}):\n" + "\n".join(diffs[:20])
+    diffs = _diff(rows, new)
+    assert not diffs, f"{check} (measured at {measured_at}):\n" + "\n".join(diffs[:20])
+
+
+def _rows_for_this_cpu(check: Path, stored: dict) -> tuple[dict, str]:
+    """The stored rows of this CPU's kind, and where they were measured; fails where there are none."""
+    cap = torch.backends.cpu.get_cpu_capability()
+    extra = stored.get("rows_by_cpu_capability", {})
+    if cap in extra:
+        return extra[cap]["rows"], f"{extra[cap]['measured_at']}, on an {cap} CPU"
+    published = stored.get("cpu_capability")
+    if published is not None and published != cap:
+        pytest.fail(
+            f"{check}: its rows were measured on a CPU of torch capability {published!r}; "
+            f"this one is {cap!r}, whose float results differ in their last bits. Run this "
+            f"check on a CPU of a kind it has rows for, or add this kind's rows under "
+            f"rows_by_cpu_capability.{cap} (the published command's rows.json at the commit "
+            "that published the check, on this CPU)."
+        )
+    kinds = f"; rows for other kinds: {sorted(extra)}" if extra else ""
+    return stored["rows"], (
+        f"{stored['measured_at']}, on a CPU of capability {published or 'not recorded'}{kinds}"
+    )
+
+
+def test_rows_are_chosen_by_cpu_capability(tmp_path: Path) -> None:
+    cap = torch.backends.cpu.get_cpu_capability()
+    check = tmp_path / "check.json"
+    stored = {"rows": {"a": 1}, "measured_at": "abc"}
+    rows, where = _rows_for_this_cpu(check, stored)  # no kind recorded: the rows as stored
+    assert (rows, where) == ({"a": 1}, "abc, on a CPU of capability not recorded")
+    mine = {cap: {"rows": {"a": 2}, "measured_at": "def"}}
+    assert _rows_for_this_cpu(check, {**stored, "rows_by_cpu_capability": mine})[0] == {"a": 2}
+    other = {"NOT-" + cap: {"rows": {"a": 3}, "measured_at": "ghi"}}
+    rows, where = _rows_for_this_cpu(check, {**stored, "rows_by_cpu_capability": other})
+    assert rows == {"a": 1} and where.endswith(f"rows for other kinds: ['NOT-{cap}']")
+    with pytest.raises(pytest.fail.Exception, match="rows_by_cpu_capability"):
+        _rows_for_this_cpu(check, {**stored, "cpu_capability": "NOT-" + cap})
