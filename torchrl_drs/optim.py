@@ -3,7 +3,7 @@
 ``torch.optim.Adam(fused=True)`` spends most of a small network's step in Python
 around its one fused kernel: the step wrapper (profiler record, hook loops), the
 per-group ``_init_group`` pass and the functional ``adam`` dispatch with its
-device/dtype grouping. At the CPU configs' sizes that is 80-110 us of a 110-150 us
+device/dtype grouping. At the CPU configs' sizes that is 53-97 us of a 118-221 us
 step (measured: ``benchmarks/bench_optimizer_step.py``), and the loop steps an
 optimiser twice per SAC update (agent, discriminator). :class:`DirectAdam` keeps
 torch's optimiser (its state, state dicts, param groups and options, and the fused
@@ -53,7 +53,7 @@ class DirectAdam(torch.optim.Adam):
     The same update as torch's fused Adam, bitwise (the same kernel on the same
     tensors: ``tests/test_optim.py``), with the same state, ``state_dict`` layout and
     param-group options, so checkpoints of either load into the other. What it skips
-    is the Python around the kernel, 80-110 us a step at the CPU configs' sizes
+    is the Python around the kernel, 53-97 us a step at the CPU configs' sizes
     (module docstring). ``fused`` defaults to ``True``.
 
     The direct path is taken when nothing depends on that Python: no closure, no step
