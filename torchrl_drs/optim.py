@@ -13,6 +13,7 @@ directly. torch has no public way to skip that bookkeeping, hence this class.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 
 import torch
@@ -34,12 +35,14 @@ _DIRECT_OPTIONS = {
 }
 
 
+@functools.cache
 def _adam_step() -> Callable:
     """``torch.optim.Adam.step`` with the profiler/hook wrapper every optimiser step gets.
 
     torch wraps a class's ``step`` once, when its first instance is built
-    (``Optimizer._patch_step_function``); the wrapper is built here from the unwrapped
-    function so that hooks run exactly once whether or not a plain Adam exists yet.
+    (``Optimizer._patch_step_function``); the wrapper is built here (once) from the
+    unwrapped function so that hooks run exactly once whether or not a plain Adam
+    exists yet.
     """
     step = torch.optim.Adam.step
     if getattr(step, "hooked", False):
