@@ -29,24 +29,17 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import time
 from collections.abc import Callable
 
 import torch
 from _timing import OtherLoad, quartiles
+from bench_sac_update import _block
 from tensordict import TensorDict
 from torchrl.data import Bounded
 
 from torchrl_drs.agents import SACAgent
 from torchrl_drs.modules import StageDiscriminator
 from torchrl_drs.optim import DirectAdam
-
-
-def _per_call_us(fn: Callable[[], object], reps: int) -> float:
-    t0 = time.perf_counter()
-    for _ in range(reps):
-        fn()
-    return (time.perf_counter() - t0) / reps * 1e6
 
 
 def _with_grads(params: list[torch.nn.Parameter]) -> list[torch.nn.Parameter]:
@@ -107,9 +100,7 @@ def update_pair(obs_dim: int, act_dim: int, hidden: int, depth: int, batch_size:
     plain = SACAgent(obs_dim, spec, hidden=hidden, depth=depth)
     torch.manual_seed(0)
     direct = SACAgent(obs_dim, spec, hidden=hidden, depth=depth)
-    plain.optimizer = torch.optim.Adam(
-        [{k: v for k, v in g.items()} for g in plain.optimizer.param_groups]
-    )
+    plain.optimizer = torch.optim.Adam([dict(g) for g in plain.optimizer.param_groups])
     batch = _batch(obs_dim, act_dim, batch_size)
     return (lambda: plain.update(batch)), (lambda: direct.update(batch))
 
@@ -140,7 +131,7 @@ def main() -> None:
             for i, fn in pair if r % 2 == 0 else pair[::-1]:
                 for _ in range(reps // 10):  # warm
                     fn()
-                times[name][i].append(_per_call_us(fn, reps))
+                times[name][i].append(1e6 / _block(fn, reps))  # us per call
     print(f"{args.rounds} rounds, one thread; other jobs' load: {load.cores():.2f} cores")
     for name, (t_torch, t_direct) in times.items():
         ratios = [a / b for a, b in zip(t_torch, t_direct, strict=True)]
