@@ -205,3 +205,21 @@ def test_learning_run_with_demo_ratio_trains_resumes_and_logs_the_demo_reward(tm
     agent = [float(r["train/sampled_reward"]) for r in rows]
     assert all(-2.12 < d <= -1.0 for d in demo)
     assert sum(demo) / len(demo) > sum(agent) / len(agent)
+
+
+def test_reuse_run_with_the_sparse_reward_from_stages_trains_on_demo_rows(tmp_path, capsys):
+    demos = tmp_path / "demos.pt"
+    torch.save(make_demos(20).to_dict(), demos)
+    run = tmp_path / "run"
+    overrides = ["reward=sparse_stages", f"demos={demos}", "algo.demo_ratio=0.5"]
+    tiny = [a for a in TINY if not a.startswith("reward.")]  # no discriminator here
+    with initialize_config_module("torchrl_drs.conf", version_base=None):
+        cfg = compose("reuse", overrides=[*tiny, *overrides, "total_steps=1536"])
+    train(cfg, run)
+    assert "demo transitions -> the agent's replay" in capsys.readouterr().out
+    rows = [r for r in _rows(run) if r.get("train/sampled_reward_demo")]
+    # each demo ends in one success row: the demo rows' mean reward is in (0, 1)
+    demo = [float(r["train/sampled_reward_demo"]) for r in rows]
+    agent = [float(r["train/sampled_reward"]) for r in rows]
+    assert rows and all(0 < d < 1 for d in demo)
+    assert all(0 <= a <= 1 for a in agent) and sum(demo) > sum(agent)

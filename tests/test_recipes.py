@@ -209,7 +209,7 @@ def test_reuse_without_checkpoint_and_unknown_group(tmp_path):
 
 
 def test_multirun_sweep_over_baseline_rewards(tmp_path):
-    rewards = ["sparse", "dense", "semi_sparse", "stage_offset"]
+    rewards = ["sparse", "dense", "semi_sparse", "stage_offset", "sparse_stages"]
     run(
         "drs-reuse",
         "-m",
@@ -227,7 +227,9 @@ def test_multirun_sweep_over_baseline_rewards(tmp_path):
         assert sampled, name
         if name == "stage_offset":
             assert all(-2 <= x <= -1 for x in sampled)
-        else:  # sparse and dense in [0, 1] (normalized_dense); semi-sparse = stage >= 0
+        elif name in ("sparse", "sparse_stages", "dense"):  # dense: normalized_dense
+            assert all(0 <= x <= 1 for x in sampled)
+        else:  # semi-sparse = stage >= 0
             assert all(x >= 0 for x in sampled)
 
 

@@ -67,6 +67,7 @@ def test_other_formulations_by_hand():
     assert stage_reward(disc, obs, stage, "stage_offset").squeeze(-1).tolist() == pytest.approx(
         [-2, -1.5, -1]
     )
+    assert stage_reward(disc, obs, stage, "sparse_stages").squeeze(-1).tolist() == [0.0, 0.0, 1.0]
     with pytest.raises(ValueError, match="Unknown reward formulation 'nope'"):
         stage_reward(disc, obs, stage, "nope")
     with pytest.raises(ValueError, match=r"stage values must be in 0..2"):
@@ -173,3 +174,17 @@ def test_logits_match_every_head_evaluated_alone():
         head = torch.nn.Sequential(torch.nn.Linear(5, 4), torch.nn.Sigmoid(), torch.nn.Linear(4, 1))
         head.load_state_dict(disc.head_state_dict(k))
         torch.testing.assert_close(got[..., k], head(obs).squeeze(-1))
+
+
+def test_sparse_stages_is_the_envs_sparse_reward_along_real_episodes():
+    from torchrl_drs.envs.toy.point_pick_place import make_demos
+
+    # scripted successes plus the failed steps before them, in the env's own sparse mode
+    demos = make_demos(6, reward_mode="sparse", max_steps=60)
+    nxt = demos["next"]
+    ours = stage_reward(
+        StageDiscriminator(12, 3), nxt["observation"], nxt["stage"], "sparse_stages"
+    )
+    env_reward = nxt["reward"].reshape(ours.shape).to(torch.float32)
+    assert int(env_reward.sum()) == 6 and len(env_reward) > 60  # both values occur
+    assert torch.equal(ours, env_reward)

@@ -3,7 +3,7 @@
 Examples:
     >>> import torchrl_drs
     >>> sorted(torchrl_drs.FORMULATIONS)
-    ['drs', 'gail_stages', 'semi_sparse', 'stage_offset', 'sum_tanh']
+    ['drs', 'gail_stages', 'semi_sparse', 'sparse_stages', 'stage_offset', 'sum_tanh']
 """
 
 from torchrl_drs.artifact import (

@@ -199,7 +199,8 @@ def _check_algo(cfg: DictConfig) -> None:
             v,
             "0 with the env's own reward (reward.formulation: null)",
             "Demo rows get the agent's reward at sample time, and the env's own reward is "
-            "not recomputed there. Use a stage reward (e.g. reward=drs) or algo.demo_ratio=0.",
+            "not recomputed there. Use a stage reward (e.g. reward=drs; reward=sparse_stages "
+            "is the env's sparse reward read from the stage) or algo.demo_ratio=0.",
         )
     v = cfg.algo.get("eps_fraction")
     if v is not None and (not isinstance(v, (int, float)) or not 0 < v <= 1):

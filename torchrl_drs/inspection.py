@@ -254,7 +254,8 @@ def stage_band(k: int, n_stages: int, formulation: str = "drs") -> tuple[float, 
     """The reward's range at stage ``k`` (``None`` where the formulation has no bands).
 
     DrS (``"drs"``): ``[(3k - 1) / (3K) - 2, (3k + 1) / (3K) - 2]`` below success,
-    exactly ``-1`` at ``k = K``; ``"stage_offset"``: ``k / K - 2``; ``"semi_sparse"``: ``k``.
+    exactly ``-1`` at ``k = K``; ``"stage_offset"``: ``k / K - 2``; ``"semi_sparse"``: ``k``;
+    ``"sparse_stages"``: ``1`` at ``k = K``, else ``0``.
 
     Examples:
         >>> stage_band(3, 3), stage_band(1, 2, "stage_offset"), stage_band(0, 2, "sum_tanh")
@@ -268,6 +269,8 @@ def stage_band(k: int, n_stages: int, formulation: str = "drs") -> tuple[float, 
         return (k / n_stages - 2.0,) * 2
     if formulation == "semi_sparse":
         return (float(k),) * 2
+    if formulation == "sparse_stages":
+        return (float(k == n_stages),) * 2
     return None
 
 

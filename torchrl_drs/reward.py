@@ -14,11 +14,20 @@ from torchrl_drs.modules import StageDiscriminator
 
 __all__ = ["FORMULATIONS", "Formulation", "stage_reward", "StageRewardTransform"]
 
-Formulation = Literal["drs", "sum_tanh", "semi_sparse", "stage_offset", "gail_stages"]
+Formulation = Literal[
+    "drs", "sum_tanh", "semi_sparse", "stage_offset", "sparse_stages", "gail_stages"
+]
 #: The reward formulations a config may name (``reward.formulation``): those of
 #: :func:`stage_reward`, and ``"gail_stages"`` (:mod:`torchrl_drs.gail`, the appendix E.2
 #: baseline, whose reward is :func:`torchrl_drs.gail.gail_stage_reward`).
-FORMULATIONS: tuple[str, ...] = ("drs", "sum_tanh", "semi_sparse", "stage_offset", "gail_stages")
+FORMULATIONS: tuple[str, ...] = (
+    "drs",
+    "sum_tanh",
+    "semi_sparse",
+    "stage_offset",
+    "sparse_stages",
+    "gail_stages",
+)
 
 
 def _check_formulation(formulation: str) -> None:
@@ -45,6 +54,9 @@ def stage_reward(
     - ``"semi_sparse"``: ``k``.
     - ``"stage_offset"``: the DrS formula without its discriminator term,
       ``k / K - 2`` (a control that isolates what the discriminator adds).
+    - ``"sparse_stages"``: ``1`` at ``k = K`` (success), else ``0``: the env's sparse
+      reward, read from the stage instead of the env, so that it can be recomputed at
+      sample time (demo rows in the agent's batches, ``algo.demo_ratio``).
 
     Args:
         discriminator (StageDiscriminator): the heads (only read).
@@ -116,6 +128,8 @@ def _stage_reward(
         return k.to(torch.float32).unsqueeze(-1)
     if formulation == "stage_offset":
         return (k.to(torch.float32) / n - 2.0).unsqueeze(-1)
+    if formulation == "sparse_stages":  # success closes every indicator, so k = K <=> success
+        return (k == n).to(torch.float32).unsqueeze(-1)
     device = obs.device
     with torch.no_grad():
         param_device = discriminator.device

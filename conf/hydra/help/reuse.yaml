@@ -23,7 +23,8 @@ template: |
     task     the task family and split (env, stage indicators, horizon)
     algo     the agent: sac (the paper's, GPU-sized), sac_cpu (CPU-sized, pure-torch tasks),
              sac_sim / sac_sim_utd1 (CPU-sized for a simulator-bound env: ManiSkill), dqn
-    reward   drs, sum_tanh, one_stage, gail_stages (learned); dense, sparse, semi_sparse, stage_offset
+    reward   drs, sum_tanh, one_stage, gail_stages (learned); dense, sparse, sparse_stages,
+             semi_sparse, stage_offset
     objects  pick_place object set: generated (offline), generated_sized (offline; test
              shapes at the training sizes), ycb, egad
     logger   csv (always written), wandb, tensorboard
