@@ -8,6 +8,11 @@ flips every round, so a shared machine's drift hits both alike):
   optimiser of 3 param groups, ``algo=sac_cpu``'s 2x128 and the paper's 3x256) and
   the DrS discriminator's (K=3 heads of 32 units, one parameter per head and layer:
   12 tensors; the point task's 12 observation features and pick-and-place's 47).
+- ``zero_grad``: ``zero_grad(set_to_none=True)`` over the SAC agent's parameters
+  (gradients set again before each call, in both), torch's and ``DirectAdam``'s.
+- ``safe tanh``: the actor's squashing, forward and backward on ``[256, 3]``:
+  torchrl's ``safetanh_noeps`` against ``DirectSACLoss``'s ``_SafeTanh`` (the same
+  kernels; torchrl's binds its arguments through ``inspect.signature`` per call).
 - ``update``: a whole ``SACAgent.update`` (loss forward, backward, step, target update)
   on one batch, with the agent's optimiser (``DirectAdam``) and with torch's fused
   Adam over the same param groups, two agents from the same initial weights.
@@ -67,6 +72,37 @@ def _optimizer_pair(groups: list[dict]) -> tuple[Callable[[], object], Callable[
     return steps[0], steps[1]
 
 
+def _zero_grad_pair(groups: list[dict]) -> tuple[Callable[[], object], Callable[[], object]]:
+    """torch's and DirectAdam's ``zero_grad``, each after setting the same gradients again."""
+    calls = []
+    for cls in (torch.optim.Adam, DirectAdam):
+        opt = cls([{**g, "params": list(g["params"])} for g in groups], lr=3e-4, fused=True)
+        params = [p for g in opt.param_groups for p in g["params"]]
+        grads = [torch.zeros_like(p) for p in params]
+
+        def call(opt=opt, params=params, grads=grads) -> None:
+            for p, g in zip(params, grads, strict=True):
+                p.grad = g
+            opt.zero_grad(set_to_none=True)
+
+        calls.append(call)
+    return calls[0], calls[1]
+
+
+def _safe_tanh_pair() -> tuple[Callable[[], object], Callable[[], object]]:
+    """torchrl's ``safetanh_noeps`` and ``_SafeTanh``, forward and backward on ``[256, 3]``."""
+    from torchrl.modules.distributions.continuous import safetanh_noeps
+
+    from torchrl_drs.agents.sac_loss import _SafeTanh
+
+    x = torch.randn(256, 3, requires_grad=True)
+
+    def run(fn: Callable[[torch.Tensor], torch.Tensor]) -> Callable[[], object]:
+        return lambda: torch.autograd.grad(fn(x).sum(), x)
+
+    return run(safetanh_noeps), run(_SafeTanh.apply)
+
+
 def sac_groups(obs_dim: int, act_dim: int, hidden: int, depth: int) -> list[dict]:
     agent = SACAgent(obs_dim, Bounded(-1.0, 1.0, shape=(act_dim,)), hidden=hidden, depth=depth)
     return [{"params": list(g["params"])} for g in agent.optimizer.param_groups]
@@ -120,13 +156,15 @@ def main() -> None:
         ),
         "step, discriminator K=3, 12 features (12 tensors)": _optimizer_pair(disc_groups(12)),
         "step, discriminator K=3, 47 features (12 tensors)": _optimizer_pair(disc_groups(47)),
+        "zero_grad, SAC agent 2x128 (13 tensors)": _zero_grad_pair(sac_groups(12, 3, 128, 2)),
+        "safe tanh forward + backward [256, 3] (torchrl's / DirectSACLoss's)": _safe_tanh_pair(),
         "update, SACAgent 2x128 batch 256 (sac_cpu)": update_pair(12, 3, 128, 2, 256),
     }
     load = OtherLoad()
     times: dict[str, tuple[list[float], list[float]]] = {name: ([], []) for name in cases}
     for r in range(args.rounds):
         for name, (torch_step, direct_step) in cases.items():
-            reps = args.reps if name.startswith("step") else max(args.reps // 20, 20)
+            reps = max(args.reps // 20, 20) if name.startswith("update") else args.reps
             pair = [(0, torch_step), (1, direct_step)]
             for i, fn in pair if r % 2 == 0 else pair[::-1]:
                 for _ in range(reps // 10):  # warm

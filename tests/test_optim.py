@@ -147,3 +147,25 @@ def test_group_optimizers_keeps_the_class() -> None:
     assert type(grouped) is DirectAdam
     assert [g["lr"] for g in grouped.param_groups] == [1e-3, 3e-4]
     assert all(g["fused"] for g in grouped.param_groups)
+
+
+def test_zero_grad_sets_none_directly_and_is_torchs_otherwise() -> None:
+    params = _params()
+    opt = DirectAdam(params, lr=1e-3)
+
+    def fill() -> None:
+        for i, p in enumerate(params):
+            p.grad = None if i == 1 else torch.ones_like(p)  # one without a gradient
+
+    fill()
+    opt.zero_grad()
+    assert all(p.grad is None for p in params)
+    fill()
+    opt.zero_grad(set_to_none=False)  # torch's: zeroed in place, kept
+    assert params[1].grad is None
+    assert all(torch.equal(p.grad, torch.zeros_like(p)) for i, p in enumerate(params) if i != 1)
+    fill()
+    with torch.profiler.profile() as prof:  # torch's, so the profiler sees its record
+        opt.zero_grad()
+    assert all(p.grad is None for p in params)
+    assert any("zero_grad" in e.name for e in prof.events())

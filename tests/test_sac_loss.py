@@ -11,6 +11,7 @@ from torchrl.objectives.sac import SACLoss
 
 import torchrl_drs.agents.sac
 from torchrl_drs.agents import DirectSACLoss, SACAgent
+from torchrl_drs.agents.sac_loss import _SafeTanh
 from torchrl_drs.agents.target_update import ForeachSoftUpdate
 
 
@@ -207,3 +208,19 @@ def test_batches_torchrl_treats_specially_give_torchrls_numbers(monkeypatch, cas
     assert torch.equal(results[0], results[1])
     if case != "keywords":
         assert not torch.equal(results[0], results[2])
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64, torch.bfloat16])
+def test_safe_tanh_is_torchrls_bitwise(dtype):
+    from torchrl.modules.distributions.continuous import safetanh_noeps
+
+    g = torch.Generator().manual_seed(0)
+    # values where tanh saturates (clamped) and where it does not
+    x = torch.cat([torch.randn(500, generator=g) * 3, torch.tensor([-30.0, 0.0, 9.0, 30.0])])
+    x, w = x.to(dtype), torch.randn(x.shape, generator=g).to(dtype)
+    ours_x, torchrl_x = x.clone().requires_grad_(), x.clone().requires_grad_()
+    ours, theirs = _SafeTanh.apply(ours_x), safetanh_noeps(torchrl_x)
+    assert torch.equal(ours, theirs) and bool((theirs.abs() < 1).all())
+    (ours * w).sum().backward()
+    (theirs * w).sum().backward()
+    assert torch.equal(ours_x.grad, torchrl_x.grad)

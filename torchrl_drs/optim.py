@@ -168,6 +168,28 @@ class DirectAdam(torch.optim.Adam):
                     torch._foreach_sub_(steps, [inf] * len(steps))
         return None
 
+    def zero_grad(self, set_to_none: bool = True) -> None:
+        """Sets the gradients to ``None`` directly; torch's ``zero_grad`` for zeroing or under the profiler.
+
+        torch's ``zero_grad(set_to_none=True)`` does the same loop inside a profiler
+        ``record_function`` and a dynamo guard, ~20 us a call on these machines against
+        ~2 us for the loop alone (``benchmarks/bench_optimizer_step.py``).
+
+        Examples:
+            >>> import torch
+            >>> w = torch.nn.Parameter(torch.ones(2))
+            >>> opt = DirectAdam([w])
+            >>> w.sum().backward()
+            >>> opt.zero_grad()
+            >>> w.grad is None
+            True
+        """
+        if not set_to_none or torch._C._autograd._profiler_enabled():
+            return super().zero_grad(set_to_none)
+        for group in self.param_groups:
+            for p in group["params"]:
+                p.grad = None
+
 
 # Optimizer.__init__ wraps a class's step with the profiler/hook wrapper unless it is
 # marked hooked; DirectAdam.step runs torch's wrapped step itself whenever hooks or

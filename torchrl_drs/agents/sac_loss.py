@@ -25,7 +25,6 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.modules.distributions import TanhNormal
-from torchrl.modules.distributions.continuous import safetanh_noeps
 from torchrl.objectives.sac import SACLoss
 from torchrl.objectives.value import TD0Estimator
 
@@ -44,6 +43,29 @@ _ACTIVATIONS: dict[type, Callable[[torch.Tensor], torch.Tensor]] = {
     nn.ReLU: F.relu,
     nn.Tanh: torch.tanh,
 }
+
+
+class _SafeTanh(torch.autograd.Function):
+    """torchrl's ``safetanh_noeps``, the same forward and backward, as a ``ctx``-style Function.
+
+    torchrl's ``_SafeTanhNoEps`` defines ``setup_context``, so every ``apply`` binds its
+    arguments through ``inspect.signature`` (~40 us a call on these machines, against
+    ~20 us here; the direct path calls it twice an update). The kernels are the same:
+    ``tanh`` clamped to ``1 - resolution``, gradient ``grad * (1 - out**2)`` (through the
+    clamp, as torchrl's); tests/test_sac_loss.py checks it bitwise against torchrl's.
+    """
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        lim = 1.0 - torch.finfo(x.dtype).resolution
+        out = x.tanh().clamp(-lim, lim)
+        ctx.save_for_backward(out)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
+        (out,) = ctx.saved_tensors
+        return grad * (1 - out.pow(2))
 
 
 def _mlp_layers(mlp: nn.Module, prefix: tuple[str, ...]) -> list[_Layer] | str:
@@ -248,7 +270,7 @@ class DirectSACLoss(SACLoss):
         # torch.distributions.Normal.rsample: loc + eps * scale, eps from normal_()
         eps = torch.empty(loc.shape, dtype=loc.dtype, device=loc.device).normal_()
         preimage = loc + eps * scale
-        action = safetanh_noeps(preimage)  # torchrl's SafeTanhTransform
+        action = _SafeTanh.apply(preimage)  # torchrl's SafeTanhTransform (safetanh_noeps)
         # Independent(Normal).log_prob(preimage) - TanhTransform.log_abs_det_jacobian, summed
         log_prob = (-((preimage - loc) ** 2) / (2 * scale**2) - scale.log() - _LOG_SQRT_2PI).sum(-1)
         log_det = 2.0 * (_LOG_2 - preimage - F.softplus(-2.0 * preimage))
