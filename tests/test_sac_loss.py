@@ -11,7 +11,7 @@ from torchrl.objectives.sac import SACLoss
 
 import torchrl_drs.agents.sac
 from torchrl_drs.agents import DirectSACLoss, SACAgent
-from torchrl_drs.agents.sac_loss import _SafeTanh
+from torchrl_drs.agents.sac_loss import _safe_tanh, _SafeTanh
 from torchrl_drs.agents.target_update import ForeachSoftUpdate
 
 
@@ -224,3 +224,15 @@ def test_safe_tanh_is_torchrls_bitwise(dtype):
     (ours * w).sum().backward()
     (theirs * w).sum().backward()
     assert torch.equal(ours_x.grad, torchrl_x.grad)
+    # under bf16 autocast (SACAgent(autocast="bf16")), twice differentiated, and under vmap
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        a = _safe_tanh(ours_x.detach().float().requires_grad_() * 1.5)
+        b = safetanh_noeps(torchrl_x.detach().float().requires_grad_() * 1.5)
+    assert a.dtype == b.dtype and torch.equal(a, b)
+    xs = [x.detach().clone().requires_grad_() for _ in range(2)]
+    grads = []
+    for fn, xi in zip((_safe_tanh, safetanh_noeps), xs, strict=True):
+        (g,) = torch.autograd.grad((fn(xi) * w).sum(), xi, create_graph=True)
+        grads.append((g, *torch.autograd.grad(g.sum(), xi)))
+    assert all(torch.equal(p, q) for p, q in zip(*grads, strict=True))
+    assert torch.equal(torch.vmap(_safe_tanh)(x.view(4, -1)), safetanh_noeps(x).view(4, -1))

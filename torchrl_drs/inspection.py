@@ -260,6 +260,8 @@ def stage_band(k: int, n_stages: int, formulation: str = "drs") -> tuple[float, 
     Examples:
         >>> stage_band(3, 3), stage_band(1, 2, "stage_offset"), stage_band(0, 2, "sum_tanh")
         ((-1.0, -1.0), (-1.5, -1.5), None)
+        >>> stage_band(1, 2, "sparse_stages"), stage_band(2, 2, "sparse_stages")
+        ((0.0, 0.0), (1.0, 1.0))
     """
     if formulation == "drs":
         if k == n_stages:

@@ -172,8 +172,9 @@ class DirectAdam(torch.optim.Adam):
         """Sets the gradients to ``None`` directly; torch's ``zero_grad`` for zeroing or under the profiler.
 
         torch's ``zero_grad(set_to_none=True)`` does the same loop inside a profiler
-        ``record_function`` and a dynamo guard, ~20 us a call on these machines against
-        ~2 us for the loop alone (``benchmarks/bench_optimizer_step.py``).
+        ``record_function`` and a dynamo guard: over the SAC agent's 13 tensors 21.4 us
+        against 6.0 us (``benchmarks/bench_optimizer_step.py``, gradients set again
+        before each call). Under ``torch.compile`` tracing it is torch's (which dynamo skips).
 
         Examples:
             >>> import torch
@@ -184,7 +185,11 @@ class DirectAdam(torch.optim.Adam):
             >>> w.grad is None
             True
         """
-        if not set_to_none or torch._C._autograd._profiler_enabled():
+        if (
+            not set_to_none
+            or torch._C._autograd._profiler_enabled()
+            or torch.compiler.is_compiling()
+        ):
             return super().zero_grad(set_to_none)
         for group in self.param_groups:
             for p in group["params"]:

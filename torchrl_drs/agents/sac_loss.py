@@ -25,6 +25,7 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModule
 from torch import nn
 from torchrl.modules.distributions import TanhNormal
+from torchrl.modules.distributions.continuous import safetanh_noeps
 from torchrl.objectives.sac import SACLoss
 from torchrl.objectives.value import TD0Estimator
 
@@ -49,8 +50,10 @@ class _SafeTanh(torch.autograd.Function):
     """torchrl's ``safetanh_noeps``, the same forward and backward, as a ``ctx``-style Function.
 
     torchrl's ``_SafeTanhNoEps`` defines ``setup_context``, so every ``apply`` binds its
-    arguments through ``inspect.signature`` (~40 us a call on these machines, against
-    ~20 us here; the direct path calls it twice an update). The kernels are the same:
+    arguments through ``inspect.signature``: forward and backward on ``[256, 3]`` take
+    196 us with it against 146 us with this (``benchmarks/bench_optimizer_step.py``; the
+    direct path squashes twice an update). Without ``setup_context`` it cannot run under
+    ``torch.func`` transforms, so :func:`_safe_tanh` takes torchrl's there. The kernels are the same:
     ``tanh`` clamped to ``1 - resolution``, gradient ``grad * (1 - out**2)`` (through the
     clamp, as torchrl's); tests/test_sac_loss.py checks it bitwise against torchrl's.
     """
@@ -66,6 +69,13 @@ class _SafeTanh(torch.autograd.Function):
     def backward(ctx, grad: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
         (out,) = ctx.saved_tensors
         return grad * (1 - out.pow(2))
+
+
+def _safe_tanh(x: torch.Tensor) -> torch.Tensor:
+    """:class:`_SafeTanh`, or torchrl's ``safetanh_noeps`` under ``torch.func`` transforms."""
+    if torch._C._are_functorch_transforms_active():
+        return safetanh_noeps(x)
+    return _SafeTanh.apply(x)
 
 
 def _mlp_layers(mlp: nn.Module, prefix: tuple[str, ...]) -> list[_Layer] | str:
@@ -270,7 +280,7 @@ class DirectSACLoss(SACLoss):
         # torch.distributions.Normal.rsample: loc + eps * scale, eps from normal_()
         eps = torch.empty(loc.shape, dtype=loc.dtype, device=loc.device).normal_()
         preimage = loc + eps * scale
-        action = _SafeTanh.apply(preimage)  # torchrl's SafeTanhTransform (safetanh_noeps)
+        action = _safe_tanh(preimage)  # torchrl's SafeTanhTransform (safetanh_noeps)
         # Independent(Normal).log_prob(preimage) - TanhTransform.log_abs_det_jacobian, summed
         log_prob = (-((preimage - loc) ** 2) / (2 * scale**2) - scale.log() - _LOG_SQRT_2PI).sum(-1)
         log_det = 2.0 * (_LOG_2 - preimage - F.softplus(-2.0 * preimage))
