@@ -157,7 +157,7 @@ def test_demo_ratio_config_errors(overrides, match):
         validate_config(_cfg("learn", "reward=drs", *overrides))
 
 
-def test_demo_ratio_with_the_envs_own_reward_is_refused():
+def test_demo_ratio_with_the_envs_own_reward_needs_h5_demos_with_rewards():
     with initialize_config_module("torchrl_drs.conf", version_base=None):
         cfg = compose(
             "reuse",
@@ -169,7 +169,9 @@ def test_demo_ratio_with_the_envs_own_reward_is_refused():
                 "algo.demo_ratio=0.5",
             ],
         )
-    with pytest.raises(ConfigError, match=r"'algo.demo_ratio'.*env's own reward"):
+    with pytest.raises(
+        ConfigError, match=r"'demos'.*\.h5 trajectory file, with the env's own reward.*x\.pt"
+    ):
         validate_config(cfg)
 
 

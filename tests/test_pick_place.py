@@ -222,6 +222,92 @@ def test_demos_without_indicators_are_replayed(demos, tmp_path):
     assert torch.equal(replayed["next", "stage"], ep0["next", "stage"])
 
 
+@pytest.fixture(scope="module")
+def dense_demos(tmp_path_factory) -> Path:
+    """The ``demos`` fixture's episodes, recorded in the dense reward's mode."""
+    out = tmp_path_factory.mktemp("dense_demos") / "pick_place_train.h5"
+    pp.FAMILY.make_demos(3, out, verbose=False, reward_mode="normalized_dense")
+    return out
+
+
+def test_demos_recorded_in_a_reward_mode_carry_its_rewards(demos, dense_demos, tmp_path):
+    """drs-demos --reward-mode: same seed, same episodes; the loader returns that mode's rewards."""
+    from torchrl_drs.demos import load_maniskill_demos
+
+    sparse_path, _ = demos
+    meta = json.loads(dense_demos.with_suffix(".json").read_text())
+    assert meta["env_info"]["env_kwargs"]["reward_mode"] == "normalized_dense"
+    with h5py.File(sparse_path) as f, h5py.File(dense_demos) as g:
+        assert sorted(f) == sorted(g)
+        for name in f:  # the reward mode changes nothing but the rewards
+            assert np.array_equal(f[name]["actions"], g[name]["actions"])
+            assert np.array_equal(f[name]["obs"], g[name]["obs"])
+        recorded = torch.as_tensor(np.asarray(g["traj_0"]["rewards"]), dtype=torch.float32)
+        sparse = torch.as_tensor(np.asarray(f["traj_0"]["rewards"]), dtype=torch.float32)
+    td = load_maniskill_demos(dense_demos, pp.FAMILY.indicators, reward_mode="normalized_dense")
+    ep0 = td[td["episode"] == 0]
+    assert torch.equal(ep0["next", "reward"].squeeze(-1), recorded)
+    # ManiSkill's normalised dense reward: in (0, 1], 1 at success, above the reach-only
+    # term (<= 1/6) once grasped
+    reward, stage = td["next", "reward"].squeeze(-1), td["next", "stage"].squeeze(-1)
+    assert ((reward > 0) & (reward <= 1)).all()
+    assert torch.equal(reward[stage == 3], torch.ones(int((stage == 3).sum())))
+    assert (reward[stage == 1] > 1 / 6).all()
+    assert "reward" not in load_maniskill_demos(dense_demos, pp.FAMILY.indicators)["next"].keys()
+    sparse_td = load_maniskill_demos(sparse_path, pp.FAMILY.indicators, reward_mode="sparse")
+    assert torch.equal(sparse_td[sparse_td["episode"] == 0]["next", "reward"].squeeze(-1), sparse)
+    with pytest.raises(
+        ValueError, match=r"reward_mode is 'sparse'.*--reward-mode normalized_dense"
+    ):
+        load_maniskill_demos(sparse_path, pp.FAMILY.indicators, reward_mode="normalized_dense")
+    # a file without the info entries is replayed: in the asked mode, whatever it recorded
+    copy = tmp_path / "plain.h5"
+    shutil.copy(sparse_path, copy)
+    meta = json.loads(sparse_path.with_suffix(".json").read_text())
+    meta["episodes"] = meta["episodes"][:1]
+    copy.with_suffix(".json").write_text(json.dumps(meta))
+    with h5py.File(copy, "a") as f:
+        del f["traj_0"]["info"]
+    replayed = load_maniskill_demos(copy, pp.FAMILY.indicators, reward_mode="normalized_dense")
+    assert torch.allclose(replayed["next", "reward"].squeeze(-1), recorded, atol=1e-3)
+
+
+def test_dense_reward_reuse_run_trains_on_demo_rows_with_their_recorded_reward(
+    dense_demos, tmp_path
+):
+    run_dir = tmp_path / "reuse"
+    small = [a for a in SMALL if not a.startswith("reward.")]  # no discriminator here
+    proc = run(
+        "drs-reuse",
+        "task=pick_place_test",
+        *small,
+        "reward=dense",
+        f"demos={dense_demos}",
+        "algo.demo_ratio=0.5",
+        "total_steps=400",
+        f"hydra.run.dir={run_dir}",
+        timeout=600,
+    )
+    assert "demo transitions -> the agent's replay (32 of 64 rows per update" in proc.stdout
+    rows = [r for r in read_metrics(run_dir) if r.get("train/sampled_reward_demo")]
+    demo = [float(r["train/sampled_reward_demo"]) for r in rows]
+    agent = [float(r["train/sampled_reward"]) for r in rows]
+    # demo rows grasp and place (reward > 1/6 there); a fresh agent's rows mostly reach
+    assert rows and all(0 < d <= 1 for d in demo) and all(0 < a <= 1 for a in agent)
+    assert sum(demo) / len(demo) > sum(agent) / len(agent)
+    wrong = run(
+        "drs-reuse",
+        "task=pick_place_test",
+        *small,
+        "reward=dense",
+        f"demos={dense_demos.with_name('missing.pt')}",
+        "algo.demo_ratio=0.5",
+        f"hydra.run.dir={tmp_path / 'wrong'}",
+        check=False,
+    )
+    assert wrong.returncode != 0 and "--reward-mode normalized_dense" in wrong.stderr
+
+
 def _cfg(phase: str, *overrides: str):
     with initialize_config_module("torchrl_drs.conf", version_base=None):
         return compose(phase, overrides=list(overrides))

@@ -547,8 +547,9 @@ def make_demo_sampling(
     batch_size, ratio = cfg.algo.replay.batch_size, cfg.algo.get("demo_ratio", 0.0)
     if not ratio:
         return replay_buffer
+    env_reward = cfg.reward.get("formulation") is None  # the demos' recorded env reward
     mixed = make_demo_replay(
-        load_demos(cfg, observation_dim(env)),
+        load_demos(cfg, observation_dim(env), env_reward=env_reward),
         env,
         replay_buffer,
         replay_keys(getattr(agent, "loss", None), replay_buffer),
@@ -671,8 +672,12 @@ def make_checkpointer(
     )
 
 
-def load_demos(cfg: DictConfig, obs_dim: int) -> TensorDictBase:
+def load_demos(cfg: DictConfig, obs_dim: int, env_reward: bool = False) -> TensorDictBase:
     """The success demos of ``cfg.demos`` (.pkl reference format, ManiSkill .h5, or a .pt TensorDict).
+
+    ``env_reward=True`` also reads the env's reward of every demo step, in the run's
+    ``reward.env_reward_mode`` (``("next", "reward")``; ManiSkill ``.h5`` files only,
+    see :func:`~torchrl_drs.demos.load_maniskill_demos`).
 
     Examples:
         >>> demos = load_demos(cfg, observation_dim(env))  # doctest: +SKIP
@@ -680,11 +685,25 @@ def load_demos(cfg: DictConfig, obs_dim: int) -> TensorDictBase:
     from torchrl_drs.demos import load_maniskill_demos, load_reference_demos
 
     path = str(cfg.demos)
+    if env_reward and not path.endswith(".h5"):
+        raise config_error(
+            "demos",
+            path,
+            "a ManiSkill .h5 trajectory file, since the run trains on the env's own reward "
+            f"(reward={cfg.reward.get('name')}) with algo.demo_ratio: the demo rows need the "
+            "env's reward of every step, which only .h5 files record with their reward mode",
+            "Record them with drs-demos ... --reward-mode "
+            f"{cfg.reward.get('env_reward_mode')}, or use a stage reward (e.g. reward=drs, "
+            "reward=sparse_stages).",
+        )
     if path.endswith(".pkl"):
         demos = load_reference_demos(path)
     elif path.endswith(".h5"):
         demos = load_maniskill_demos(
-            path, _indicators(cfg), success_key=cfg.task.get("success_key", "success")
+            path,
+            _indicators(cfg),
+            success_key=cfg.task.get("success_key", "success"),
+            reward_mode=cfg.reward.env_reward_mode if env_reward else None,
         )
     else:
         from tensordict import TensorDict

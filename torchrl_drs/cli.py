@@ -195,6 +195,13 @@ def demos(argv: list[str] | None = None) -> None:
         help="keep a set that leaves some of the family's models without a demo",
     )
     parser.add_argument(
+        "--reward-mode",
+        default="sparse",
+        choices=("sparse", "dense", "normalized_dense"),
+        help="the env's reward mode while recording, which the file's rewards are in "
+        "(default sparse; reward=dense runs with algo.demo_ratio need normalized_dense)",
+    )
+    parser.add_argument(
         "--agent",
         default=None,
         help="a drs-learn / drs-reuse run directory: record its trained agent's successful "
@@ -228,6 +235,7 @@ def demos(argv: list[str] | None = None) -> None:
                 ("--action-noise", args.action_noise != 0),
                 ("--no-stratify", not args.stratify),
                 ("--allow-missing-models", args.allow_missing_models),
+                ("--reward-mode", args.reward_mode != "sparse"),
                 ("--agent", args.agent is not None and family.agent_demo_writer is None),
             )
             if on
@@ -255,6 +263,7 @@ def demos(argv: list[str] | None = None) -> None:
                     stratify=args.stratify,
                     allow_missing_models=args.allow_missing_models,
                     agent=args.agent,
+                    reward_mode=args.reward_mode,
                 )
             ),
             **env_kwargs,

@@ -193,14 +193,17 @@ def _check_algo(cfg: DictConfig) -> None:
             f"a demo file, since algo.demo_ratio={v}",
             "Pass demos=<file> (drs-demos writes them) or set algo.demo_ratio=0.",
         )
-    if v and cfg.reward.get("formulation") is None:
+    if v and cfg.reward.get("formulation") is None and not str(cfg.get("demos")).endswith(".h5"):
         raise config_error(
-            "algo.demo_ratio",
-            v,
-            "0 with the env's own reward (reward.formulation: null)",
-            "Demo rows get the agent's reward at sample time, and the env's own reward is "
-            "not recomputed there. Use a stage reward (e.g. reward=drs; reward=sparse_stages "
-            "is the env's sparse reward read from the stage) or algo.demo_ratio=0.",
+            "demos",
+            cfg.get("demos"),
+            "a ManiSkill .h5 trajectory file, with the env's own reward (reward.formulation: "
+            f"null) and algo.demo_ratio={v}",
+            "The env's reward is not recomputed at sample time, so the demo rows carry the "
+            "one recorded with them, which only .h5 files hold with their reward mode. "
+            f"Record them with drs-demos ... --reward-mode {cfg.reward.get('env_reward_mode')}, "
+            "or use a stage reward (e.g. reward=drs; reward=sparse_stages is the env's sparse "
+            "reward read from the stage), or set algo.demo_ratio=0.",
         )
     v = cfg.algo.get("eps_fraction")
     if v is not None and (not isinstance(v, (int, float)) or not 0 < v <= 1):

@@ -8,7 +8,10 @@ default (``algo.demo_ratio: 0.0``) and reported apart from the paper-faithful ru
 
 The demo rows get the same sample-time reward as the agent's rows (the replay
 buffer's reward transform, on the same discriminator), so they carry the reward the
-agent is trained on now, not one frozen when they were loaded.
+agent is trained on now, not one frozen when they were loaded. On the env's own
+reward (``reward=dense`` or ``sparse``), which is not recomputed at sample time, they
+carry the reward recorded with them, in the run's reward mode
+(``drs-demos --reward-mode``).
 
 Why not torchrl's ``ReplayBufferEnsemble``: its sampler splits a batch evenly among
 the buffers it samples (``batch_size // num_buffer_sampled``), so a share other than
@@ -61,7 +64,8 @@ def demo_transitions(
     have written them: ``terminated`` = the next state's success (success ends an
     episode), ``truncated`` = the last row of an episode that did not succeed,
     ``done`` = either; ``reward`` = 0 (a sample-time reward replaces it; the caller
-    makes sure there is one). Anything else missing (e.g. ``action`` in the reference
+    makes sure there is one) unless the demos carry the env's reward of every step
+    (``load_maniskill_demos(..., reward_mode=...)``), which is kept. Anything else missing (e.g. ``action`` in the reference
     ``.pkl`` files, which hold observations only) raises.
 
     Args:
@@ -194,8 +198,10 @@ def make_demo_replay(
 ) -> DemoMixedReplay:
     """A :class:`DemoMixedReplay` over the agent's ``replay_buffer`` and ``demos`` (``batch_size`` demo rows per batch).
 
-    ``transform`` (the sample-time reward, built anew for the demo buffer) is required:
-    demo files carry no reward the agent's current one would agree with.
+    ``transform`` is the sample-time reward, built anew for the demo buffer. It may be
+    ``None`` only when ``demos`` carry ``("next", "reward")`` (the env's own reward,
+    recorded with them in the run's reward mode), since the agent's rows then carry
+    the env's reward too.
 
     Examples:
         >>> from torchrl.envs import TransformedEnv
@@ -210,16 +216,18 @@ def make_demo_replay(
         >>> len(mixed.demo_buffer), mixed.demo_buffer.sample().shape
         (92, torch.Size([2]))
     """
-    if transform is None:
+    if transform is None and ("next", "reward") not in demos.keys(include_nested=True):
         raise ValueError(
-            "make_demo_replay: transform is None; demo rows need a sample-time reward (e.g. "
-            "a StageRewardTransform), since demo files hold no reward the agent's agrees with."
+            "make_demo_replay: transform is None and the demos carry no ('next', 'reward'); "
+            "demo rows need a sample-time reward (e.g. a StageRewardTransform), or the env's "
+            "reward recorded with them (load_maniskill_demos(..., reward_mode=...))."
         )
     rows = demo_transitions(demos, env, keys, success_key=success_key)
     demo_buffer = ReplayBuffer(
         storage=LazyTensorStorage(rows.shape[0], device=replay_buffer.storage.device),
         batch_size=batch_size,
     )
-    demo_buffer.append_transform(transform)
+    if transform is not None:
+        demo_buffer.append_transform(transform)
     demo_buffer.extend(rows)
     return DemoMixedReplay(replay_buffer, demo_buffer)

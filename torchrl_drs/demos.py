@@ -161,6 +161,7 @@ def load_maniskill_demos(
     *,
     atol: float = 1e-3,
     env_overrides: dict[str, Any] | None = None,
+    reward_mode: str | None = None,
 ) -> TensorDict:
     """Replays a ManiSkill trajectory file (``.h5`` + ``.json``) into the training layout.
 
@@ -181,11 +182,20 @@ def load_maniskill_demos(
         success_key (str): the success info key. Defaults to ``"success"``.
         atol (float): largest allowed |replayed - recorded| observation difference.
         env_overrides (dict, optional): env kwargs replacing the recorded ones.
+        reward_mode (str, optional): also return the env's reward of every step in
+            this ManiSkill reward mode, as ``("next", "reward")``: the recorded
+            ``rewards`` when the file was recorded in this mode (its ``.json``
+            ``env_info.env_kwargs.reward_mode``), those of the replay for files that
+            are replayed anyway. A stored file of another mode raises (re-record it
+            with ``drs-demos --reward-mode``: a replay to relabel it would drift).
+            ``None`` (the default): no reward (stage rewards are computed at sample
+            time).
 
     Returns:
         a TensorDict with a row per transition: ``"observation"``, ``"action"``,
         ``"stage"``, ``("next", "observation")``, ``("next", "stage")``,
-        ``("next", success_key)``, and ``"episode"``.
+        ``("next", success_key)``, ``("next", "reward")`` with ``reward_mode``, and
+        ``"episode"``.
 
     Examples:
         >>> demos = load_maniskill_demos("demos/pick_place_train.h5",
@@ -221,6 +231,12 @@ def load_maniskill_demos(
     if env_info.get("max_episode_steps"):
         kwargs["max_episode_steps"] = env_info["max_episode_steps"]
     kwargs.update(env_overrides or {})
+    # a file that names no mode was recorded in the env class's default (its first)
+    recorded_mode = (
+        kwargs.get("reward_mode") or REGISTERED_ENVS[env_id].cls.SUPPORTED_REWARD_MODES[0]
+    )
+    if reward_mode is not None:
+        kwargs["reward_mode"] = reward_mode  # a replay computes this mode's reward
     env: Any = None
     stages = StageIndicatorTransform(indicators, success_key=success_key)
     keys = [*indicators.values(), success_key]
@@ -243,13 +259,19 @@ def load_maniskill_demos(
                         "observations [T+1, D] (record with obs_mode='state')."
                     )
                 stored = "info" in traj and all(k in traj["info"] for k in keys)
+                rewards = None
                 if recorded is not None and stored:
                     obs = recorded
                     flags = {k: torch.as_tensor(np.asarray(traj["info"][k])) for k in keys}
+                    if reward_mode is not None:
+                        rewards = _recorded_rewards(
+                            traj, name, meta_path, recorded_mode, reward_mode, len(actions)
+                        )
                 else:  # replay to read the info entries the file lacks
                     if env is None:
                         env = gym.make(env_id, **kwargs)
-                    obs, flags = _replay(env, ep, traj, actions, keys)
+                    obs, flags, replayed = _replay(env, ep, traj, actions, keys)
+                    rewards = replayed if reward_mode is not None else None
                     if recorded is not None:
                         err = float((obs - recorded).abs().max())
                         if err > atol:
@@ -261,7 +283,7 @@ def load_maniskill_demos(
                 td = TensorDict(observation=obs, batch_size=obs.shape[:1])
                 for k, v in flags.items():
                     td.set(k, v.reshape(-1).bool())
-                rows.append(_rows(stages(td), actions, i, success_key))
+                rows.append(_rows(stages(td), actions, i, success_key, rewards))
     finally:
         if env is not None:
             env.close()
@@ -270,41 +292,70 @@ def load_maniskill_demos(
     return torch.cat(rows)
 
 
+def _recorded_rewards(
+    traj: Any, name: str, meta_path: Path, recorded_mode: str, reward_mode: str, n: int
+) -> torch.Tensor:
+    """The ``rewards`` [T] a trajectory recorded, when it recorded them in ``reward_mode``."""
+    if recorded_mode != reward_mode:
+        raise ValueError(
+            f"{str(meta_path)!r}: env_info.env_kwargs.reward_mode is {recorded_mode!r}; the "
+            f"run's reward needs the demos' rewards in {reward_mode!r}. Fix: record the demos "
+            f"in that mode (drs-demos ... --reward-mode {reward_mode}; same seed, same "
+            "episodes), or use a stage reward (reward.formulation), which needs none."
+        )
+    if "rewards" not in traj or len(traj["rewards"]) != n:
+        raise ValueError(
+            f"{name}: expected a rewards dataset of {n} steps (one per action), found "
+            f"{tuple(traj['rewards'].shape) if 'rewards' in traj else 'none'}."
+        )
+    return torch.as_tensor(np.asarray(traj["rewards"]), dtype=torch.float32)
+
+
 def _replay(
     env: Any, ep: dict[str, Any], traj: Any, actions: torch.Tensor, keys: list[str]
-) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
-    """Observations [T+1, D] and info flags [T+1] of one recorded episode, re-simulated."""
+) -> tuple[torch.Tensor, dict[str, torch.Tensor], torch.Tensor]:
+    """Observations [T+1, D], info flags [T+1] and rewards [T] of one recorded episode, re-simulated."""
     from mani_skill.trajectory.utils import index_dict
 
     base = env.unwrapped
     env.reset(**ep.get("reset_kwargs", {}))
     if "env_states" in traj:
         base.set_state_dict(_to_torch(index_dict(traj["env_states"], 0)))
-    obs, infos = [base.get_obs()], [base.get_info()]
+    obs, infos, rewards = [base.get_obs()], [base.get_info()], []
     for a in actions:
-        o, _, _, _, info = env.step(a.reshape(1, -1))
+        o, r, _, _, info = env.step(a.reshape(1, -1))
         obs.append(o)
         infos.append(info)
+        rewards.append(torch.as_tensor(r, dtype=torch.float32).reshape(()))
     flags = {k: torch.stack([torch.as_tensor(i[k]).reshape(()) for i in infos]) for k in keys}
-    return torch.cat(obs).float(), flags
+    return torch.cat(obs).float(), flags, torch.stack(rewards)
 
 
-def _rows(seq: TensorDict, actions: torch.Tensor, episode: int, success_key: str) -> TensorDict:
-    """Transitions from one episode's T+1 steps (observations with indicators, stages)."""
+def _rows(
+    seq: TensorDict,
+    actions: torch.Tensor,
+    episode: int,
+    success_key: str,
+    rewards: torch.Tensor | None = None,
+) -> TensorDict:
+    """Transitions from one episode's T+1 steps (observations with indicators, stages; rewards [T] if given)."""
     n = len(actions)
     if seq.shape[0] != n + 1:
         raise ValueError(f"demo episode {episode}: {seq.shape[0]} observations for {n} actions.")
+    nxt = TensorDict(
+        observation=seq["observation"][1:],
+        stage=seq["stage"][1:],
+        **{success_key: seq[success_key][1:].reshape(-1, 1)},
+        batch_size=[n],
+    )
+    if rewards is not None:
+        nxt.set("reward", rewards.reshape(n, 1))
     return TensorDict(
         observation=seq["observation"][:-1],
         stage=seq["stage"][:-1],
         action=actions,
         episode=torch.full((n,), episode, dtype=torch.long),
-        next=TensorDict(
-            observation=seq["observation"][1:],
-            stage=seq["stage"][1:],
-            **{success_key: seq[success_key][1:].reshape(-1, 1)},
-            batch_size=[n],
-        ),
+        next=nxt,
         batch_size=[n],
     )
 
@@ -387,6 +438,7 @@ def record_scripted_demos(
     action_noise: float = 0.0,
     stratify: bool = False,
     allow_missing_models: bool = True,
+    reward_mode: str = "sparse",
     **env_kwargs: Any,
 ) -> dict[str, Any]:
     """Records ``num`` successful episodes of a scripted ``policy`` in ManiSkill's trajectory format.
@@ -411,6 +463,12 @@ def record_scripted_demos(
     ``allow_missing_models=False`` refuses a set that leaves a model of the env's
     set out (e.g. a door the script never opens), naming those models.
 
+    ``reward_mode`` is the env's while recording: the file's ``rewards`` are that
+    mode's (ManiSkill's ``RecordEpisode`` records what ``step`` returned) and its
+    ``.json`` says which. It changes nothing else (same seed, same episodes). A
+    run on the env's own reward with demos in the agent's batches (``reward=dense
+    algo.demo_ratio=...``) needs demos recorded in its mode.
+
     ``source_type`` / ``source_desc`` go into the trajectory file's metadata
     (``"scripted"`` or ``"rl"`` for an :class:`AgentDemonstrator`, and which policy).
 
@@ -428,9 +486,14 @@ def record_scripted_demos(
     import gymnasium as gym
     from mani_skill.utils.wrappers.record import RecordEpisode
 
-    from torchrl_drs.envs.maniskill.env import _import_maniskill
+    from torchrl_drs.envs.maniskill.env import REWARD_MODES, _import_maniskill
 
     _import_maniskill()
+    if reward_mode not in REWARD_MODES:
+        raise ValueError(
+            f"record_scripted_demos: reward_mode must be one of {list(REWARD_MODES)}, got "
+            f"{reward_mode!r}."
+        )
     out = Path(out)
     if out.suffix != ".h5":
         raise ValueError(
@@ -442,7 +505,7 @@ def record_scripted_demos(
         num_envs=1,
         obs_mode="state",
         control_mode=control_mode,
-        reward_mode="sparse",
+        reward_mode=reward_mode,
         render_mode=None,
         render_backend="none",
         sim_backend="physx_cpu",

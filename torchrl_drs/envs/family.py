@@ -179,6 +179,7 @@ class TaskFamily:
         stratify: bool = False,
         allow_missing_models: bool = True,
         agent: str | Path | None = None,
+        reward_mode: str = "sparse",
         **env_kwargs: Any,
     ) -> dict[str, Any]:
         """Writes ``num`` (default :attr:`demo_count`) successful scripted demos to ``out``.
@@ -188,7 +189,8 @@ class TaskFamily:
         trajectory); families with a :attr:`demo_writer` use it. ``env_kwargs`` go to
         the env (e.g. ``objects="generated"``); ``action_noise``, ``stratify`` and
         ``allow_missing_models`` to :func:`~torchrl_drs.demos.record_scripted_demos`
-        (ManiSkill families). ``agent``: a run directory whose trained agent
+        (ManiSkill families), and ``reward_mode``: the reward the file records (for
+        runs on the env's own reward with ``algo.demo_ratio``). ``agent``: a run directory whose trained agent
         (:func:`~torchrl_drs.agents.load_agent`) demonstrates instead of the script
         (:class:`~torchrl_drs.demos.AgentDemonstrator`; the paper's demos came from RL
         agents), its run's task being of this family.
@@ -223,12 +225,14 @@ class TaskFamily:
         own_writer = self.demo_writer is not None or (
             agent is not None and self.agent_demo_writer is not None
         )
-        if own_writer and (action_noise or stratify or not allow_missing_models):
+        if own_writer and (
+            action_noise or stratify or not allow_missing_models or reward_mode != "sparse"
+        ):
             raise ValueError(
                 f"task family {self.name!r} writes its demos with its own writer, which "
-                "has no action_noise / stratify / allow_missing_models (got "
-                f"{action_noise=}, {stratify=}, {allow_missing_models=}). Fix: leave them "
-                "at their defaults."
+                "has no action_noise / stratify / allow_missing_models / reward_mode (got "
+                f"{action_noise=}, {stratify=}, {allow_missing_models=}, {reward_mode=}). "
+                "Fix: leave them at their defaults."
             )
         if agent is not None and self.agent_demo_writer is not None:
             trained = self._trained(agent)[0]
@@ -271,6 +275,7 @@ class TaskFamily:
             action_noise=action_noise,
             stratify=stratify,
             allow_missing_models=allow_missing_models,
+            reward_mode=reward_mode,
         )
 
         if max_attempts is None:
