@@ -203,19 +203,24 @@ def test_demos_generate_in_maniskill_format_and_convert(demos):
     assert torch.equal(td["next", "observation"][:, -1], (stage >= 2).float())
 
 
-def test_demos_without_indicators_are_replayed(demos, tmp_path):
-    """ManiSkill's own files have no info entries: the loader replays them on the simulator."""
-    from torchrl_drs.demos import load_maniskill_demos
-
-    path, _ = demos
-    copy = tmp_path / "plain.h5"
+def _without_info(path: Path, folder: Path) -> Path:
+    """A copy of ``path``'s first episode without the info entries (as ManiSkill's own files are)."""
+    copy = folder / "plain.h5"
     shutil.copy(path, copy)
     meta = json.loads(path.with_suffix(".json").read_text())
     meta["episodes"] = meta["episodes"][:1]
     copy.with_suffix(".json").write_text(json.dumps(meta))
     with h5py.File(copy, "a") as f:
         del f["traj_0"]["info"]
-    replayed = load_maniskill_demos(copy, pp.FAMILY.indicators)
+    return copy
+
+
+def test_demos_without_indicators_are_replayed(demos, tmp_path):
+    """ManiSkill's own files have no info entries: the loader replays them on the simulator."""
+    from torchrl_drs.demos import load_maniskill_demos
+
+    path, _ = demos
+    replayed = load_maniskill_demos(_without_info(path, tmp_path), pp.FAMILY.indicators)
     stored = load_maniskill_demos(path, pp.FAMILY.indicators)
     ep0 = stored[stored["episode"] == 0]
     assert torch.allclose(replayed["next", "observation"], ep0["next", "observation"], atol=1e-3)
@@ -261,13 +266,7 @@ def test_demos_recorded_in_a_reward_mode_carry_its_rewards(demos, dense_demos, t
     ):
         load_maniskill_demos(sparse_path, pp.FAMILY.indicators, reward_mode="normalized_dense")
     # a file without the info entries is replayed: in the asked mode, whatever it recorded
-    copy = tmp_path / "plain.h5"
-    shutil.copy(sparse_path, copy)
-    meta = json.loads(sparse_path.with_suffix(".json").read_text())
-    meta["episodes"] = meta["episodes"][:1]
-    copy.with_suffix(".json").write_text(json.dumps(meta))
-    with h5py.File(copy, "a") as f:
-        del f["traj_0"]["info"]
+    copy = _without_info(sparse_path, tmp_path)
     replayed = load_maniskill_demos(copy, pp.FAMILY.indicators, reward_mode="normalized_dense")
     assert torch.allclose(replayed["next", "reward"].squeeze(-1), recorded, atol=1e-3)
 
