@@ -174,12 +174,21 @@ def test_shipped_set_configs_pick_reconfiguration_by_device(task: str) -> None:
     )
 
 
-def test_demo_options_a_family_writer_lacks_are_refused_not_ignored(tmp_path: Path) -> None:
+@pytest.mark.parametrize(
+    "flag, kwargs",
+    [
+        (["--action-noise", "0.3"], {"action_noise": 0.3}),
+        (["--reward-mode", "normalized_dense"], {"reward_mode": "normalized_dense"}),
+    ],
+)
+def test_demo_options_a_family_writer_lacks_are_refused_not_ignored(
+    tmp_path: Path, capsys, flag: list[str], kwargs: dict
+) -> None:
     from torchrl_drs.cli import demos
 
     with pytest.raises(SystemExit) as err:
-        demos(["point_pick_place", "--num", "2", "--action-noise", "0.3", "--out", "x.pt"])
-    assert err.value.code == 2
+        demos(["point_pick_place", "--num", "2", *flag, "--out", str(tmp_path / "x.pt")])
+    assert err.value.code == 2 and f"{flag[0]}: task family" in capsys.readouterr().err
     with pytest.raises(ValueError, match="own writer"):
-        get_family("point_pick_place").make_demos(2, tmp_path / "d.pt", action_noise=0.3)
-    assert not (tmp_path / "d.pt").exists()
+        get_family("point_pick_place").make_demos(2, tmp_path / "d.pt", **kwargs)
+    assert not (tmp_path / "d.pt").exists() and not (tmp_path / "x.pt").exists()
