@@ -230,11 +230,11 @@ def load_maniskill_demos(
     kwargs.update(num_envs=1, sim_backend="physx_cpu", render_backend="none", render_mode=None)
     if env_info.get("max_episode_steps"):
         kwargs["max_episode_steps"] = env_info["max_episode_steps"]
-    kwargs.update(env_overrides or {})
     # a file that names no mode was recorded in the env class's default (its first)
     recorded_mode = (
         kwargs.get("reward_mode") or REGISTERED_ENVS[env_id].cls.SUPPORTED_REWARD_MODES[0]
     )
+    kwargs.update(env_overrides or {})
     if reward_mode is not None:
         kwargs["reward_mode"] = reward_mode  # a replay computes this mode's reward
     env: Any = None
