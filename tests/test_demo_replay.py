@@ -144,6 +144,24 @@ def test_mixed_batch_holds_the_demo_share_with_the_current_learned_reward():
     assert isinstance(mixed, DemoMixedReplay) and mixed.storage is rb.storage
 
 
+def test_demo_rows_without_a_sample_time_reward_keep_the_reward_they_carry():
+    """The env's own reward (no transform): the demo rows' recorded reward, never a filled 0."""
+    env = _env()
+    agent = SACAgent(12, env.action_spec_unbatched, hidden=8, depth=1)
+    rb = ReplayBuffer(storage=LazyTensorStorage(100), batch_size=4)  # no reward transform
+    keys = replay_keys(agent.loss, rb)
+    assert ("next", "reward") in keys
+    demos = make_demos(3)
+    demos["next", "reward"] = torch.arange(demos.shape[0], dtype=torch.float32).reshape(-1, 1) + 1
+    mixed = make_demo_replay(demos, env, rb, keys, None, batch_size=5)
+    stored = mixed.demo_buffer[:]
+    torch.testing.assert_close(stored["next", "reward"], demos["next", "reward"])
+    assert stored["next", "reward"].shape == (demos.shape[0], 1)
+    assert (mixed.demo_buffer.sample()["next", "reward"] >= 1).all()
+    with pytest.raises(ValueError, match=r"transform is None and the demos carry no"):
+        make_demo_replay(demos.exclude(("next", "reward")), env, rb, keys, None, batch_size=5)
+
+
 @pytest.mark.parametrize(
     ("overrides", "match"),
     [
@@ -169,10 +187,10 @@ def test_demo_ratio_with_the_envs_own_reward_needs_h5_demos_with_rewards():
                 "algo.demo_ratio=0.5",
             ],
         )
-    with pytest.raises(
-        ConfigError, match=r"'demos'.*\.h5 trajectory file, with the env's own reward.*x\.pt"
-    ):
+    with pytest.raises(ConfigError, match=r"'demos'.*\.h5 trajectory file.*got 'x\.pt'") as err:
         validate_config(cfg)
+    # a point family writes .pt demos and has no --reward-mode: the fix says so
+    assert "own demo writer" in str(err.value) and "reward=sparse_stages" in str(err.value)
 
 
 def test_off_by_default_samples_the_agents_buffer_itself():

@@ -261,9 +261,7 @@ def test_demos_recorded_in_a_reward_mode_carry_its_rewards(demos, dense_demos, t
     assert "reward" not in load_maniskill_demos(dense_demos, pp.FAMILY.indicators)["next"].keys()
     sparse_td = load_maniskill_demos(sparse_path, pp.FAMILY.indicators, reward_mode="sparse")
     assert torch.equal(sparse_td[sparse_td["episode"] == 0]["next", "reward"].squeeze(-1), sparse)
-    with pytest.raises(
-        ValueError, match=r"reward_mode is 'sparse'.*--reward-mode normalized_dense"
-    ):
+    with pytest.raises(ValueError, match=r"reward_mode='sparse'; .*--reward-mode normalized_dense"):
         load_maniskill_demos(sparse_path, pp.FAMILY.indicators, reward_mode="normalized_dense")
     # a file without the info entries is replayed: in the asked mode, whatever it recorded
     copy = _without_info(sparse_path, tmp_path)
@@ -272,7 +270,7 @@ def test_demos_recorded_in_a_reward_mode_carry_its_rewards(demos, dense_demos, t
 
 
 def test_dense_reward_reuse_run_trains_on_demo_rows_with_their_recorded_reward(
-    dense_demos, tmp_path
+    demos, dense_demos, tmp_path
 ):
     run_dir = tmp_path / "reuse"
     small = [a for a in SMALL if not a.startswith("reward.")]  # no discriminator here
@@ -294,17 +292,21 @@ def test_dense_reward_reuse_run_trains_on_demo_rows_with_their_recorded_reward(
     # demo rows grasp and place (reward > 1/6 there); a fresh agent's rows mostly reach
     assert rows and all(0 < d <= 1 for d in demo) and all(0 < a <= 1 for a in agent)
     assert sum(demo) / len(demo) > sum(agent) / len(agent)
-    wrong = run(
+    wrong = run(  # the sparse-recorded demos: refused, not trained on with their 0/1 rewards
         "drs-reuse",
         "task=pick_place_test",
         *small,
         "reward=dense",
-        f"demos={dense_demos.with_name('missing.pt')}",
+        f"demos={demos[0]}",
         "algo.demo_ratio=0.5",
         f"hydra.run.dir={tmp_path / 'wrong'}",
         check=False,
     )
-    assert wrong.returncode != 0 and "--reward-mode normalized_dense" in wrong.stderr
+    assert wrong.returncode != 0, wrong.stdout[-2000:]
+    assert (
+        "reward_mode='sparse'" in wrong.stderr and "--reward-mode normalized_dense" in wrong.stderr
+    )
+    assert not (tmp_path / "wrong" / "metrics.csv").exists()
 
 
 def _cfg(phase: str, *overrides: str):

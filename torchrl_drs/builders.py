@@ -33,7 +33,7 @@ from torchrl.envs import EnvBase, TransformedEnv
 from torchrl_drs.agents import Agent
 from torchrl_drs.artifact import check_compatible, load_reward, save_reward
 from torchrl_drs.buffers import DEFAULT_CAPACITY, StageBuffers
-from torchrl_drs.config import LEARNED, config_error
+from torchrl_drs.config import LEARNED, config_error, env_reward_demos_error
 from torchrl_drs.demo_replay import DemoMixedReplay, demo_batch_size, make_demo_replay
 from torchrl_drs.early_stop import HeadEarlyStop
 from torchrl_drs.envs.family import get_family
@@ -686,16 +686,7 @@ def load_demos(cfg: DictConfig, obs_dim: int, env_reward: bool = False) -> Tenso
 
     path = str(cfg.demos)
     if env_reward and not path.endswith(".h5"):
-        raise config_error(
-            "demos",
-            path,
-            "a ManiSkill .h5 trajectory file, since the run trains on the env's own reward "
-            f"(reward={cfg.reward.get('name')}) with algo.demo_ratio: the demo rows need the "
-            "env's reward of every step, which only .h5 files record with their reward mode",
-            "Record them with drs-demos ... --reward-mode "
-            f"{cfg.reward.get('env_reward_mode')}, or use a stage reward (e.g. reward=drs, "
-            "reward=sparse_stages).",
-        )
+        raise env_reward_demos_error(cfg)
     if path.endswith(".pkl"):
         demos = load_reference_demos(path)
     elif path.endswith(".h5"):

@@ -17,6 +17,7 @@ __all__ = [
     "check_family",
     "check_overrides",
     "config_error",
+    "env_reward_demos_error",
     "require_project_target",
     "validate_config",
 ]
@@ -81,6 +82,36 @@ def config_error(key: str, value: Any, expected: str, fix: str = "") -> ConfigEr
         "config key 'algo.utd': expected a positive number, got -1. Try 0.5."
     """
     return ConfigError(f"config key {key!r}: expected {expected}, got {value!r}. {fix}".strip())
+
+
+def env_reward_demos_error(cfg: DictConfig) -> ConfigError:
+    """The error for ``demos`` that cannot carry the env's own reward into the agent's batches.
+
+    With ``algo.demo_ratio`` and the env's own reward (``reward.formulation: null``) the
+    demo rows carry the reward recorded with them, which only a ManiSkill ``.h5`` holds
+    together with its reward mode.
+
+    Examples:
+        >>> from omegaconf import OmegaConf
+        >>> cfg = OmegaConf.create({"demos": "d.pt", "algo": {"demo_ratio": 0.5},
+        ...     "reward": {"name": "dense", "env_reward_mode": "normalized_dense"}})
+        >>> "--reward-mode normalized_dense" in str(env_reward_demos_error(cfg))
+        True
+    """
+    mode = cfg.reward.get("env_reward_mode")
+    return config_error(
+        "demos",
+        cfg.get("demos"),
+        "a ManiSkill .h5 trajectory file recorded in the env's reward mode "
+        f"({mode!r}), with the env's own reward (reward={cfg.reward.get('name')}, "
+        f"reward.formulation: null) and algo.demo_ratio={cfg.algo.get('demo_ratio')}",
+        "That reward is not recomputed at sample time, so the demo rows carry the one "
+        "recorded with them. ManiSkill families: record them with drs-demos <family> ... "
+        f"--reward-mode {mode} (the same seed records the same episodes). Families with "
+        "their own demo writer (the point and locomotion tasks) record no reward mode: "
+        "use a stage reward there (reward=sparse_stages is the env's sparse reward read "
+        "from the stage; reward=drs), or set algo.demo_ratio=0.",
+    )
 
 
 def require_project_target(key: str, target: Any, example: str) -> None:
@@ -194,17 +225,7 @@ def _check_algo(cfg: DictConfig) -> None:
             "Pass demos=<file> (drs-demos writes them) or set algo.demo_ratio=0.",
         )
     if v and cfg.reward.get("formulation") is None and not str(cfg.get("demos")).endswith(".h5"):
-        raise config_error(
-            "demos",
-            cfg.get("demos"),
-            "a ManiSkill .h5 trajectory file, with the env's own reward (reward.formulation: "
-            f"null) and algo.demo_ratio={v}",
-            "The env's reward is not recomputed at sample time, so the demo rows carry the "
-            "one recorded with them, which only .h5 files hold with their reward mode. "
-            f"Record them with drs-demos ... --reward-mode {cfg.reward.get('env_reward_mode')}, "
-            "or use a stage reward (e.g. reward=drs; reward=sparse_stages is the env's sparse "
-            "reward read from the stage), or set algo.demo_ratio=0.",
-        )
+        raise env_reward_demos_error(cfg)
     v = cfg.algo.get("eps_fraction")
     if v is not None and (not isinstance(v, (int, float)) or not 0 < v <= 1):
         raise config_error(

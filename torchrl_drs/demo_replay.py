@@ -59,14 +59,14 @@ def demo_transitions(
 
     A demo file holds what its format records: a rollout of the env (the point tasks'
     ``make_demos``) has every entry; a ManiSkill trajectory (``load_maniskill_demos``)
-    has observations, actions, stages and the success flag, but no ``done`` /
-    ``terminated`` / ``truncated`` / ``reward``. Those are filled as the env would
-    have written them: ``terminated`` = the next state's success (success ends an
-    episode), ``truncated`` = the last row of an episode that did not succeed,
-    ``done`` = either; ``reward`` = 0 (a sample-time reward replaces it; the caller
-    makes sure there is one) unless the demos carry the env's reward of every step
-    (``load_maniskill_demos(..., reward_mode=...)``), which is kept. Anything else missing (e.g. ``action`` in the reference
-    ``.pkl`` files, which hold observations only) raises.
+    has observations, actions, stages and the success flag (and the env's reward with
+    ``reward_mode=``), but no ``done`` / ``terminated`` / ``truncated``. Those are
+    filled as the env would have written them: ``terminated`` = the next state's
+    success (success ends an episode), ``truncated`` = the last row of an episode
+    that did not succeed, ``done`` = either; a missing ``reward`` = 0 (a sample-time
+    reward replaces it; the caller makes sure there is one). What the demos carry is
+    kept. Anything else missing (e.g. ``action`` in the reference ``.pkl`` files,
+    which hold observations only) raises.
 
     Args:
         demos: one row per transition (``"episode"`` marks the episodes when rows of
@@ -199,9 +199,10 @@ def make_demo_replay(
     """A :class:`DemoMixedReplay` over the agent's ``replay_buffer`` and ``demos`` (``batch_size`` demo rows per batch).
 
     ``transform`` is the sample-time reward, built anew for the demo buffer. It may be
-    ``None`` only when ``demos`` carry ``("next", "reward")`` (the env's own reward,
-    recorded with them in the run's reward mode), since the agent's rows then carry
-    the env's reward too.
+    ``None`` only when ``demos`` carry ``("next", "reward")``: the env's own reward,
+    as the agent's rows carry it. That it is the same reward (the run's reward mode)
+    is the caller's to make sure; the trainer reads it from a ManiSkill ``.h5``
+    recorded in that mode (:func:`~torchrl_drs.demos.load_maniskill_demos` checks).
 
     Examples:
         >>> from torchrl.envs import TransformedEnv

@@ -185,9 +185,11 @@ def load_maniskill_demos(
         reward_mode (str, optional): also return the env's reward of every step in
             this ManiSkill reward mode, as ``("next", "reward")``: the recorded
             ``rewards`` when the file was recorded in this mode (its ``.json``
-            ``env_info.env_kwargs.reward_mode``), those of the replay for files that
-            are replayed anyway. A stored file of another mode raises (re-record it
-            with ``drs-demos --reward-mode``: a replay to relabel it would drift).
+            ``env_info.env_kwargs.reward_mode``; a file that names none was recorded in
+            the env class's default, ManiSkill's first supported mode), those of the
+            replay for files that are replayed anyway. A stored file of another mode
+            raises (re-record it with ``drs-demos --reward-mode``: a replay to relabel
+            it would drift).
             ``None`` (the default): no reward (stage rewards are computed at sample
             time).
 
@@ -231,9 +233,14 @@ def load_maniskill_demos(
     if env_info.get("max_episode_steps"):
         kwargs["max_episode_steps"] = env_info["max_episode_steps"]
     # a file that names no mode was recorded in the env class's default (its first)
-    recorded_mode = (
-        kwargs.get("reward_mode") or REGISTERED_ENVS[env_id].cls.SUPPORTED_REWARD_MODES[0]
-    )
+    recorded_mode = kwargs.get("reward_mode")
+    if recorded_mode is None:
+        recorded_mode = REGISTERED_ENVS[env_id].cls.SUPPORTED_REWARD_MODES[0]
+        named = (
+            f"names no env_info.env_kwargs.reward_mode (so {recorded_mode!r}, {env_id}'s default)"
+        )
+    else:
+        named = f"has env_info.env_kwargs.reward_mode={recorded_mode!r}"
     kwargs.update(env_overrides or {})
     if reward_mode is not None:
         kwargs["reward_mode"] = reward_mode  # a replay computes this mode's reward
@@ -264,9 +271,15 @@ def load_maniskill_demos(
                     obs = recorded
                     flags = {k: torch.as_tensor(np.asarray(traj["info"][k])) for k in keys}
                     if reward_mode is not None:
-                        rewards = _recorded_rewards(
-                            traj, name, meta_path, recorded_mode, reward_mode, len(actions)
-                        )
+                        if recorded_mode != reward_mode:
+                            raise ValueError(
+                                f"{str(meta_path)!r} {named}; the run's reward needs the "
+                                f"demos' rewards in {reward_mode!r}. Fix: record the demos in "
+                                f"that mode (drs-demos ... --reward-mode {reward_mode}; the "
+                                "same seed records the same episodes), or use a stage reward "
+                                "(reward.formulation), which needs none."
+                            )
+                        rewards = _recorded_rewards(traj, name, reward_mode, len(actions))
                 else:  # replay to read the info entries the file lacks
                     if env is None:
                         env = gym.make(env_id, **kwargs)
@@ -292,21 +305,15 @@ def load_maniskill_demos(
     return torch.cat(rows)
 
 
-def _recorded_rewards(
-    traj: Any, name: str, meta_path: Path, recorded_mode: str, reward_mode: str, n: int
-) -> torch.Tensor:
-    """The ``rewards`` [T] a trajectory recorded, when it recorded them in ``reward_mode``."""
-    if recorded_mode != reward_mode:
-        raise ValueError(
-            f"{str(meta_path)!r}: env_info.env_kwargs.reward_mode is {recorded_mode!r}; the "
-            f"run's reward needs the demos' rewards in {reward_mode!r}. Fix: record the demos "
-            f"in that mode (drs-demos ... --reward-mode {reward_mode}; same seed, same "
-            "episodes), or use a stage reward (reward.formulation), which needs none."
-        )
+def _recorded_rewards(traj: Any, name: str, reward_mode: str, n: int) -> torch.Tensor:
+    """The ``rewards`` [T] a trajectory recorded (in ``reward_mode``, checked by the caller)."""
     if "rewards" not in traj or len(traj["rewards"]) != n:
+        found = tuple(traj["rewards"].shape) if "rewards" in traj else "none"
         raise ValueError(
             f"{name}: expected a rewards dataset of {n} steps (one per action), found "
-            f"{tuple(traj['rewards'].shape) if 'rewards' in traj else 'none'}."
+            f"{found} (a file recorded with RecordEpisode(record_reward=False)?). Fix: record "
+            f"the demos again with their rewards (drs-demos ... --reward-mode {reward_mode}), "
+            "or use a stage reward (reward.formulation), which needs none."
         )
     return torch.as_tensor(np.asarray(traj["rewards"]), dtype=torch.float32)
 

@@ -190,10 +190,10 @@ class TaskFamily:
         the env (e.g. ``objects="generated"``); ``action_noise``, ``stratify`` and
         ``allow_missing_models`` to :func:`~torchrl_drs.demos.record_scripted_demos`
         (ManiSkill families), and ``reward_mode``: the reward the file records (for
-        runs on the env's own reward with ``algo.demo_ratio``). ``agent``: a run directory whose trained agent
-        (:func:`~torchrl_drs.agents.load_agent`) demonstrates instead of the script
-        (:class:`~torchrl_drs.demos.AgentDemonstrator`; the paper's demos came from RL
-        agents), its run's task being of this family.
+        runs on the env's own reward with ``algo.demo_ratio``). ``agent``: a run
+        directory whose trained agent (:func:`~torchrl_drs.agents.load_agent`)
+        demonstrates instead of the script (:class:`~torchrl_drs.demos.AgentDemonstrator`;
+        the paper's demos came from RL agents), its run's task being of this family.
 
         Returns:
             ``{"demos", "attempts", "success_rate", "seconds", "steps_per_demo"}``.
