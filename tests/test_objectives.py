@@ -74,6 +74,47 @@ def test_skips_heads_without_data_and_done_heads():
         assert params[1].grad is None and params[2].grad is None
 
 
+@pytest.mark.parametrize("n_success, n_failure", [(6, 6), (4, 9)])
+def test_loss_gradients_and_accuracy_match_per_head_bce_written_out(n_success, n_failure):
+    # each head's BCE written out on its own: 0.5 * (BCE(success, 1) + BCE(failure, 0)),
+    # with sides of different sizes too (a batch of batch size [K] holds both)
+    torch.manual_seed(3)
+    k, dim = 3, 4
+    disc = StageDiscriminator(dim, k)
+    disc.done[2] = True  # a done head: no loss, no gradient
+    success, failure = torch.randn(k, n_success, dim), torch.randn(k, n_failure, dim) + 0.5
+    batch = TensorDict(
+        success=TensorDict(observation=success, batch_size=[k, n_success]),
+        failure=TensorDict(observation=failure, batch_size=[k, n_failure]),
+        batch_size=[k],
+    )
+    out = DiscriminatorLoss(disc)(batch)
+    out["loss_discriminator"].backward()
+    got = [p.grad.clone() for p in disc.parameters() if p.grad is not None]
+
+    disc.zero_grad(set_to_none=True)
+    bce = torch.nn.functional.binary_cross_entropy_with_logits
+    per_head, acc = [], []
+    for j in range(k):
+        z_s = torch.sigmoid(success[j] @ disc.w1[j].T + disc.b1[j]) @ disc.w2[j].T + disc.b2[j]
+        z_f = torch.sigmoid(failure[j] @ disc.w1[j].T + disc.b1[j]) @ disc.w2[j].T + disc.b2[j]
+        per_head.append(0.5 * (bce(z_s, torch.ones_like(z_s)) + bce(z_f, torch.zeros_like(z_f))))
+        acc.append(0.5 * ((z_s > 0).float().mean() + (z_f < 0).float().mean()))
+    sum(per_head[:2]).backward()
+    want = [p.grad for p in disc.parameters() if p.grad is not None]
+
+    torch.testing.assert_close(
+        out["loss_discriminator"], sum(per_head[:2]).detach(), rtol=1e-6, atol=1e-7
+    )
+    torch.testing.assert_close(out["loss_per_head"][:2], torch.stack(per_head[:2]).detach())
+    assert out["loss_per_head"][2] == 0
+    torch.testing.assert_close(out["accuracy_per_head"][:2], torch.stack(acc[:2]))
+    assert torch.isnan(out["accuracy_per_head"][2])
+    assert len(got) == len(want) == 8  # heads 0 and 1, 4 tensors each
+    for g, w in zip(got, want, strict=True):
+        torch.testing.assert_close(g, w, rtol=1e-5, atol=1e-7)
+
+
 def test_bad_layout_and_set_keys():
     disc = StageDiscriminator(2, 2)
     loss_fn = DiscriminatorLoss(disc)
