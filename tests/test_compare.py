@@ -293,3 +293,49 @@ def test_sigterm_to_a_local_sweep_stops_its_running_jobs_and_starts_no_queued_on
     assert not list(tmp_path.glob("*/reuse-test/done.json"))  # nothing ran to its end
     for d in running:  # each stopped run left a checkpoint to continue from
         assert any(d.glob("checkpoint-*"))
+
+
+def test_plot_runs_recipe_draws_published_runs_and_refuses_mismatched_ones(tmp_path, capsys):
+    """``recipes/plot_runs.py`` on the published pick-and-place reuse CSVs (real runs)."""
+    from test_inspect import _recipe
+
+    module = _recipe("plot_runs")
+    results = Path(__file__).parents[1] / "recipes" / "results" / "pick_place"
+    drs = [results / f"metrics_reuse_drs_sized_demo_ratio_seed1reward_seed{s}.csv" for s in (0, 1)]
+    dense = results / "metrics_reuse_dense_sized_demo_ratio_seed1.csv"
+    out = tmp_path / "curves.png"
+    table = module.main(
+        [
+            "--key",
+            "train/success_rate",
+            "--max-step",
+            "200000",
+            "--out",
+            str(out),
+            "DrS=" + ",".join(map(str, drs)),
+            f"dense={dense}",
+        ]
+    )
+    assert out.stat().st_size > 0
+    assert table[0] == "| env steps | DrS | dense |"
+    # one row per 10k window up to 200k; the cells are the runs' own windows
+    want = {}
+    for name, paths in (("DrS", drs), ("dense", [dense])):
+        per_run = [module.read_curve(p, "train/success_rate", 200000) for p in paths]
+        want[name] = [sum(r[1][-1] for r in per_run) / len(per_run)]
+    last = table[-1].split(" | ")
+    assert last[0] == "| 200000"
+    assert abs(float(last[1].split(" +- ")[0]) - want["DrS"][0]) < 0.005
+    assert abs(float(last[2].split(" +- ")[0]) - want["dense"][0]) < 0.005
+    # an eval column (every 50k) and a train column (every 10k) cannot share a figure
+    evals = tmp_path / "evals.csv"
+    with drs[0].open() as f:
+        rows = [r for r in csv.DictReader(f) if r.get("eval/success_rate")]
+    with evals.open("w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=["step", "train/success_rate"])
+        w.writeheader()
+        w.writerows({"step": r["step"], "train/success_rate": r["eval/success_rate"]} for r in rows)
+    with pytest.raises(ValueError, match="logged at other steps than the first run"):
+        module.main(["--key", "train/success_rate", "--out", str(out), f"a={drs[0]}", f"b={evals}"])
+    with pytest.raises(ValueError, match="outside \\[0, 1\\]"):
+        module.main(["--key", "train/sampled_reward", "--out", str(out), f"a={drs[0]}"])

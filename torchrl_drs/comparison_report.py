@@ -74,7 +74,9 @@ Curve = tuple[list[int], list[float]]
 def read_eval(run_dir: str | Path, key: str = "eval/success_rate") -> Curve:
     """Steps and values of one evaluation column of a run's ``metrics.csv``.
 
-    The final evaluation, logged at the same step as the last periodic one, replaces it.
+    ``run_dir`` is the run's directory or the ``.csv`` itself (a copy kept with
+    published results). The final evaluation, logged at the same step as the last
+    periodic one, replaces it.
 
     Examples:
         >>> import tempfile
@@ -90,7 +92,8 @@ def read_eval(run_dir: str | Path, key: str = "eval/success_rate") -> Curve:
     """
     steps: list[int] = []
     values: list[float] = []
-    with (Path(run_dir) / "metrics.csv").open() as f:
+    path = Path(run_dir)
+    with (path if path.is_file() else path / "metrics.csv").open() as f:
         for row in csv.DictReader(f):
             if row.get(key):
                 s = int(row["step"])
@@ -120,7 +123,8 @@ def fingerprint(run_dir: str | Path) -> dict[str, float]:
         {'train/loss': 3.5, 'disc/acc': 0.5}
     """
     sums: dict[str, float] = {}
-    with (Path(run_dir) / "metrics.csv").open() as f:
+    path = Path(run_dir)
+    with (path if path.is_file() else path / "metrics.csv").open() as f:
         for row in csv.DictReader(f):
             for key, value in row.items():
                 if key.startswith(("train/", "disc/")) and value:
@@ -329,8 +333,16 @@ def _signed(values: Sequence[float]) -> str:
 
 
 # --------------------------------------------------------------------- pictures
-def plot_curves(curves: Mapping[str, Sequence[Curve]], path: str | Path, title: str) -> Path:
+def plot_curves(
+    curves: Mapping[str, Sequence[Curve]],
+    path: str | Path,
+    title: str,
+    ylabel: str = "greedy success rate",
+) -> Path:
     """Mean +- std of each reward's greedy success curve over seeds (like the paper's figures).
+
+    Each reward's runs are cut to the shortest of them. Where the rewards have different
+    numbers of runs, the legend gives each its count (the title otherwise).
 
     Examples:
         >>> import tempfile
@@ -346,19 +358,23 @@ def plot_curves(curves: Mapping[str, Sequence[Curve]], path: str | Path, title: 
     import matplotlib.pyplot as plt
     import torch
 
+    def seeds(n: int) -> str:
+        return f"{n} seed{'s' if n != 1 else ''}"
+
+    counts = {len(runs) for runs in curves.values()}
     fig, ax = plt.subplots(figsize=(6, 4))
     for name, runs in curves.items():
         n = min(len(r[1]) for r in runs)
         steps = runs[0][0][:n]
         v = torch.tensor([r[1][:n] for r in runs])
         m, s = v.mean(0), v.std(0, unbiased=False)
-        ax.plot(steps, m, label=name)
+        ax.plot(steps, m, label=name if len(counts) == 1 else f"{name} ({seeds(len(runs))})")
         ax.fill_between(steps, (m - s).clamp(0, 1), (m + s).clamp(0, 1), alpha=0.2)
     ax.set_xlabel("env steps")
-    ax.set_ylabel("greedy success rate")
+    ax.set_ylabel(ylabel)
     ax.set_ylim(-0.02, 1.02)
-    n = len(next(iter(curves.values())))
-    ax.set_title(f"{title} (mean +- std, {n} seed{'s' if n != 1 else ''})", fontsize=9)
+    runs_note = seeds(counts.pop()) if len(counts) == 1 else "per legend entry"
+    ax.set_title(f"{title} (mean +- std, {runs_note})", fontsize=9)
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
