@@ -110,7 +110,8 @@ def fingerprint(run_dir: str | Path) -> dict[str, float]:
 
     Losses, sampled rewards and discriminator statistics change with any change of a
     run's numerics, long before its success rates do: what the published-row check
-    compares besides the table.
+    compares besides the table. ``run_dir`` is the run's directory or its ``.csv``, as
+    for :func:`read_eval`.
 
     Examples:
         >>> import tempfile
