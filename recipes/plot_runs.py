@@ -107,6 +107,10 @@ def main(argv: Sequence[str] | None = None) -> list[str]:
         Traceback (most recent call last):
         ...
         ValueError: a curve is LABEL=RUN[,RUN...] (e.g. DrS=runs/drs_s0,runs/drs_s1), got 'runs/drs_s0'
+        >>> main(["--out", "x.png", "DrS=runs/drs_s0", "DrS=runs/drs_s1"])
+        Traceback (most recent call last):
+        ...
+        ValueError: the label 'DrS' is given twice: put all its runs in one LABEL=RUN,RUN
     """
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
@@ -118,7 +122,13 @@ def main(argv: Sequence[str] | None = None) -> list[str]:
     parser.add_argument("--ylabel", default=None, help="defaults to the column's name")
     parser.add_argument("--max-step", type=int, default=None, help="cut every run at this env step")
     args = parser.parse_args(argv)
-    groups = dict(parse_group(a) for a in args.curves)
+    groups: dict[str, list[Path]] = {}
+    for label, runs in map(parse_group, args.curves):
+        if label in groups:
+            raise ValueError(
+                f"the label {label!r} is given twice: put all its runs in one LABEL=RUN,RUN"
+            )
+        groups[label] = runs
     curves = {
         label: [read_curve(r, args.key, args.max_step) for r in runs]
         for label, runs in groups.items()
