@@ -71,6 +71,12 @@ Curve = tuple[list[int], list[float]]
 
 
 # --------------------------------------------------------------------- reading
+def _metrics_csv(run_dir: str | Path) -> Path:
+    """A run's ``metrics.csv``: ``run_dir`` is its directory or the ``.csv`` itself."""
+    path = Path(run_dir)
+    return path if path.is_file() else path / "metrics.csv"
+
+
 def read_eval(run_dir: str | Path, key: str = "eval/success_rate") -> Curve:
     """Steps and values of one evaluation column of a run's ``metrics.csv``.
 
@@ -92,8 +98,7 @@ def read_eval(run_dir: str | Path, key: str = "eval/success_rate") -> Curve:
     """
     steps: list[int] = []
     values: list[float] = []
-    path = Path(run_dir)
-    with (path if path.is_file() else path / "metrics.csv").open() as f:
+    with _metrics_csv(run_dir).open() as f:
         for row in csv.DictReader(f):
             if row.get(key):
                 s = int(row["step"])
@@ -124,8 +129,7 @@ def fingerprint(run_dir: str | Path) -> dict[str, float]:
         {'train/loss': 3.5, 'disc/acc': 0.5}
     """
     sums: dict[str, float] = {}
-    path = Path(run_dir)
-    with (path if path.is_file() else path / "metrics.csv").open() as f:
+    with _metrics_csv(run_dir).open() as f:
         for row in csv.DictReader(f):
             for key, value in row.items():
                 if key.startswith(("train/", "disc/")) and value:
