@@ -7,8 +7,11 @@ runs (:func:`torchrl_drs.comparison_report.plot_curves`). A run is its directory
 its ``metrics.csv`` (a copy kept with published results). The column must hold rates
 in ``[0, 1]``: the greedy evaluation's ``eval/success_rate`` (the default), or a
 training window's ``train/success_rate``, ``train/reach_grasped``, ... (one value per
-``log_every`` window, over the episodes that ended in it). It also prints each
-curve's points as a table (mean +- std over the label's runs)::
+``log_every`` window, over the episodes that ended in it). The runs of one curve must
+be logged at the same steps (one may stop early); curves may differ (e.g. a learning run
+stopped off the evaluation grid), each then has its own rows. It also prints each
+curve's points as a table (mean +- std over the label's runs; ``n/a`` where a curve has
+no point)::
 
     OMP_NUM_THREADS=1 python recipes/plot_runs.py --key train/success_rate --max-step 200000 \\
         --title "pick_place_test objects=generated_sized, demos in the batches" \\
@@ -133,13 +136,14 @@ def main(argv: Sequence[str] | None = None) -> list[str]:
         label: [read_curve(r, args.key, args.max_step) for r in runs]
         for label, runs in groups.items()
     }
-    first = next(iter(curves.values()))[0][0]
-    for label, runs in curves.items():
+    for label, runs in curves.items():  # a curve is a mean over its runs, step by step
+        first = runs[0][0]
         for run, (steps, _) in zip(groups[label], runs, strict=True):
             if steps != first[: len(steps)] and first != steps[: len(first)]:
                 raise ValueError(
-                    f"{run}: logged at other steps than the first run ({steps[:4]}... vs "
-                    f"{first[:4]}...); runs of one figure need the same eval.every / log_every"
+                    f"{run}: logged at other steps than {groups[label][0]} ({steps[:4]}... vs "
+                    f"{first[:4]}...); the runs of one curve ({label!r}) need the same "
+                    "eval.every / log_every (curves of their own may differ)"
                 )
     plot_curves(curves, args.out, args.title or args.key, ylabel=args.ylabel or args.key)
     table = curve_table(curves)

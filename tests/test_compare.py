@@ -327,7 +327,8 @@ def test_plot_runs_recipe_draws_published_runs_and_refuses_mismatched_ones(tmp_p
     assert last[0] == "| 200000"
     assert abs(float(last[1].split(" +- ")[0]) - want["DrS"][0]) < 0.005
     assert abs(float(last[2].split(" +- ")[0]) - want["dense"][0]) < 0.005
-    # an eval column (every 50k) and a train column (every 10k) cannot share a figure
+    # a run logged every 50k (the eval column, copied) cannot be averaged with one logged
+    # every 10k; as a curve of its own it can share the figure, in its own rows
     evals = tmp_path / "evals.csv"
     with drs[0].open() as f:
         rows = [r for r in csv.DictReader(f) if r.get("eval/success_rate")]
@@ -335,7 +336,17 @@ def test_plot_runs_recipe_draws_published_runs_and_refuses_mismatched_ones(tmp_p
         w = csv.DictWriter(f, fieldnames=["step", "train/success_rate"])
         w.writeheader()
         w.writerows({"step": r["step"], "train/success_rate": r["eval/success_rate"]} for r in rows)
-    with pytest.raises(ValueError, match="logged at other steps than the first run"):
-        module.main(["--key", "train/success_rate", "--out", str(out), f"a={drs[0]}", f"b={evals}"])
+    with pytest.raises(ValueError, match="the runs of one curve \\('a'\\) need the same"):
+        module.main(["--key", "train/success_rate", "--out", str(out), f"a={drs[0]},{evals}"])
+    mixed = module.main(
+        ["--key", "train/success_rate", "--out", str(out), f"a={drs[0]}", f"b={evals}"]
+    )
+    eval_steps, eval_values = module.read_curve(evals, "train/success_rate")
+    train_steps, _ = module.read_curve(drs[0], "train/success_rate")
+    assert len(mixed) == 2 + len(set(eval_steps) | set(train_steps))
+    at_10k = next(line for line in mixed if line.startswith("| 10000 |")).split(" | ")
+    assert at_10k[2] == "n/a |"  # b logged no 10k point
+    at_50k = next(line for line in mixed if line.startswith("| 50000 |")).split(" | ")
+    assert at_50k[2] == f"{eval_values[eval_steps.index(50000)]:.2f} +- 0.00 |"
     with pytest.raises(ValueError, match="outside \\[0, 1\\]"):
         module.main(["--key", "train/sampled_reward", "--out", str(out), f"a={drs[0]}"])

@@ -265,16 +265,21 @@ def metric_table(
 def curve_table(curves: Mapping[str, Sequence[Curve]], steps_label: str = "env steps") -> list[str]:
     """Markdown: mean +- std success over seeds at each evaluation step.
 
+    One row per step that any run logged; a cell averages the runs of its curve that
+    logged that step, and reads ``n/a`` where none did (e.g. curves evaluated at other
+    steps, or a run stopped early).
+
     Examples:
         >>> curve_table({"drs": [([0, 10], [0.0, 1.0])]})[2]
         '| 0 | 0.00 +- 0.00 |'
+        >>> curve_table({"a": [([0, 10], [0.0, 1.0]), ([0, 10], [0.0, 0.5])], "b": [([0, 5], [0.0, 0.5])]})[2:]
+        ['| 0 | 0.00 +- 0.00 | 0.00 +- 0.00 |', '| 5 | n/a | 0.50 +- 0.00 |', '| 10 | 0.75 +- 0.25 | n/a |']
     """
-    some = next(iter(curves.values()))[0][0]
+    steps = sorted({s for runs in curves.values() for r in runs for s in r[0]})
+    at_step = [[dict(zip(*r, strict=True)) for r in runs] for runs in curves.values()]
     lines = [f"| {steps_label} | " + " | ".join(curves) + " |", "|" + "---|" * (len(curves) + 1)]
-    for i, step in enumerate(some):
-        cells = [
-            _ms([r[1][i] for r in runs if i < len(r[1])] or [math.nan]) for runs in curves.values()
-        ]
+    for step in steps:
+        cells = [_ms([d[step] for d in runs if step in d] or [math.nan]) for runs in at_step]
         lines.append(f"| {step} | " + " | ".join(cells) + " |")
     return lines
 
@@ -347,7 +352,8 @@ def plot_curves(
     """Mean +- std of each reward's greedy success curve over seeds (like the paper's figures).
 
     Each reward's runs are cut to the shortest of them. Where the rewards have different
-    numbers of runs, the legend gives each its count (the title otherwise).
+    numbers of runs, the legend gives each its count (the title otherwise; "one run
+    each" when no curve has a spread).
 
     Examples:
         >>> import tempfile
@@ -378,8 +384,13 @@ def plot_curves(
     ax.set_xlabel("env steps")
     ax.set_ylabel(ylabel)
     ax.set_ylim(-0.02, 1.02)
-    runs_note = seeds(counts.pop()) if len(counts) == 1 else "per legend entry"
-    ax.set_title(f"{title} (mean +- std, {runs_note})", fontsize=9)
+    if counts == {1}:  # no spread to show: each curve is one run
+        runs_note = "one run each"
+    else:
+        runs_note = "mean +- std, " + (
+            seeds(counts.pop()) if len(counts) == 1 else "per legend entry"
+        )
+    ax.set_title(f"{title} ({runs_note})", fontsize=9)
     ax.legend()
     fig.tight_layout()
     fig.savefig(path, dpi=120)
