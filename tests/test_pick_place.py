@@ -443,6 +443,16 @@ def test_demo_noise_is_executed_and_recorded_and_models_are_counted(tmp_path):
     assert (grip_noisy.abs() < 0.999).float().mean() > 0.3  # what was executed, recorded
     assert sum(plain["per_model"].values()) == 2 and set(noisy["per_model"]) == set(ids)
     assert noisy["per_model"] == {ids[0]: 2, ids[1]: 2}  # stratified: ceil(4 / 2) each
+    # the counts are in the file too: each episode's model, and the set's per-model counts
+    meta = json.loads((tmp_path / "noisy.json").read_text())
+    assert meta["per_model"] == noisy["per_model"]
+    assert sorted(e["model_id"] for e in meta["episodes"]) == sorted([ids[0]] * 2 + [ids[1]] * 2)
+    with h5py.File(tmp_path / "noisy.h5") as f:  # and the episodes are still the file's
+        assert sorted(f) == sorted(f"traj_{e['episode_id']}" for e in meta["episodes"])
+    from torchrl_drs.demos import load_maniskill_demos
+
+    loaded = load_maniskill_demos(tmp_path / "noisy.h5", pp.FAMILY.indicators)  # still readable
+    assert loaded["episode"].unique().numel() == 4
     before = (tmp_path / "plain.h5").read_bytes()
     with pytest.raises(ValueError, match="cannot cover the 2 models"):
         pp.FAMILY.make_demos(1, tmp_path / "plain.h5", model_ids=ids, allow_missing_models=False)

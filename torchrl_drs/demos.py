@@ -465,7 +465,8 @@ def record_scripted_demos(
     saturated or constant commands a discriminator could learn instead of task
     progress (check with :func:`torchrl_drs.diagnostics.first_row_separability`).
     Models: every saved episode is counted per model (the env's ``model_ids_loaded``,
-    where it has one) and the counts are returned; ``stratify=True`` keeps at most
+    where it has one); the counts are returned and written into the ``.json`` (each
+    episode's ``model_id``, and the set's ``per_model``); ``stratify=True`` keeps at most
     ``ceil(num / n_models)`` demos of a model, so the set covers the models evenly;
     ``allow_missing_models=False`` refuses a set that leaves a model of the env's
     set out (e.g. a door the script never opens), naming those models.
@@ -542,6 +543,7 @@ def record_scripted_demos(
     max_attempts = max_attempts if max_attempts is not None else 3 * num + 10
     quota = -(-num // len(models)) if stratify and models else None
     per_model: dict[str, int] = dict.fromkeys(models, 0)
+    saved_models: list[str | None] = []  # the model of each saved episode, in file order
     low = torch.as_tensor(base.single_action_space.low, dtype=torch.float32)
     high = torch.as_tensor(base.single_action_space.high, dtype=torch.float32)
     noise_rng = torch.Generator().manual_seed(seed)
@@ -579,6 +581,7 @@ def record_scripted_demos(
                         f"info/{k}", data=np.array([bool(i[k][0]) for i in infos]), dtype=bool
                     )
                 done, steps = done + 1, steps + t
+                saved_models.append(model)
                 if model is not None:
                     per_model[model] = per_model.get(model, 0) + 1
             else:
@@ -613,6 +616,8 @@ def record_scripted_demos(
                 "Fix: raise max_attempts, improve the policy for those models, or keep the set "
                 "as it is (allow_missing_models=True; drs-demos --allow-missing-models)."
             )
+    if per_model:
+        _write_models(partial.with_suffix(".json"), saved_models, per_model)
     os.replace(partial, out)
     os.replace(partial.with_suffix(".json"), out.with_suffix(".json"))
     if verbose:
@@ -622,6 +627,29 @@ def record_scripted_demos(
             f"{stats['steps_per_demo']:.0f} steps per demo"
         )
     return stats
+
+
+def _write_models(
+    meta_path: Path, saved_models: list[str | None], per_model: dict[str, int]
+) -> None:
+    """Adds each episode's ``model_id`` and the set's ``per_model`` counts to a trajectory ``.json``.
+
+    ManiSkill's ``RecordEpisode`` records no model id; with it beside each episode a
+    set's coverage of the env's models can be checked from the file alone. Readers of
+    the format (ManiSkill's replay tools, :func:`load_maniskill_demos`) ignore the
+    extra keys.
+    """
+    meta = json.loads(meta_path.read_text())
+    episodes = meta.get("episodes", [])
+    if len(episodes) != len(saved_models):  # RecordEpisode wrote another episode list
+        raise RuntimeError(
+            f"record_scripted_demos: {meta_path} lists {len(episodes)} episodes, "
+            f"{len(saved_models)} were saved; not adding model ids to it."
+        )
+    for episode, model in zip(episodes, saved_models, strict=True):
+        episode["model_id"] = model
+    meta["per_model"] = per_model
+    meta_path.write_text(json.dumps(meta, indent=2))
 
 
 def rollout_demos(
