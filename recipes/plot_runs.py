@@ -124,6 +124,12 @@ def main(argv: Sequence[str] | None = None) -> list[str]:
     parser.add_argument("--title", default="", help="the figure's title")
     parser.add_argument("--ylabel", default=None, help="defaults to the column's name")
     parser.add_argument("--max-step", type=int, default=None, help="cut every run at this env step")
+    parser.add_argument(
+        "--ymax",
+        type=float,
+        default=1.0,
+        help="top of the y axis (default 1; e.g. 0.2 for low curves)",
+    )
     args = parser.parse_args(argv)
     groups: dict[str, list[Path]] = {}
     for label, runs in map(parse_group, args.curves):
@@ -145,7 +151,9 @@ def main(argv: Sequence[str] | None = None) -> list[str]:
                     f"{first[:4]}...); the runs of one curve ({label!r}) need the same "
                     "eval.every / log_every (curves of their own may differ)"
                 )
-    plot_curves(curves, args.out, args.title or args.key, ylabel=args.ylabel or args.key)
+    plot_curves(
+        curves, args.out, args.title or args.key, ylabel=args.ylabel or args.key, ymax=args.ymax
+    )
     table = curve_table(curves)
     print("\n".join(table))
     return table

@@ -350,3 +350,10 @@ def test_plot_runs_recipe_draws_published_runs_and_refuses_mismatched_ones(tmp_p
     assert at_50k[2] == f"{eval_values[eval_steps.index(50000)]:.2f} +- 0.00 |"
     with pytest.raises(ValueError, match="outside \\[0, 1\\]"):
         module.main(["--key", "train/sampled_reward", "--out", str(out), f"a={drs[0]}"])
+    low = tmp_path / "low.png"  # a lower y axis for curves that stay low; not past a rate's range
+    module.main(["--key", "train/success_rate", "--ymax", "0.25", "--out", str(low), f"a={drs[0]}"])
+    assert low.stat().st_size > 0
+    with pytest.raises(ValueError, match="ymax must be in \\(0, 1\\]"):
+        module.main(
+            ["--key", "train/success_rate", "--ymax", "2", "--out", str(low), f"a={drs[0]}"]
+        )

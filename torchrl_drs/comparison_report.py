@@ -348,12 +348,14 @@ def plot_curves(
     path: str | Path,
     title: str,
     ylabel: str = "greedy success rate",
+    ymax: float = 1.0,
 ) -> Path:
     """Mean +- std of each reward's greedy success curve over seeds (like the paper's figures).
 
     Each reward's runs are cut to the shortest of them. Where the rewards have different
     numbers of runs, the legend gives each its count (the title otherwise; "one run
-    each" when no curve has a spread).
+    each" when no curve has a spread). ``ymax`` is the top of the y axis (a rate's 1 by
+    default; lower it to read curves that stay low).
 
     Examples:
         >>> import tempfile
@@ -363,6 +365,8 @@ def plot_curves(
         >>> png.name, png.stat().st_size > 0
         ('curves_test.png', True)
     """
+    if not 0.0 < ymax <= 1.0:
+        raise ValueError(f"plot_curves: ymax must be in (0, 1] (the curves are rates), got {ymax}")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -383,7 +387,7 @@ def plot_curves(
         ax.fill_between(steps, (m - s).clamp(0, 1), (m + s).clamp(0, 1), alpha=0.2)
     ax.set_xlabel("env steps")
     ax.set_ylabel(ylabel)
-    ax.set_ylim(-0.02, 1.02)
+    ax.set_ylim(-0.02 * ymax, 1.02 * ymax)
     if counts == {1}:  # no spread to show: each curve is one run
         runs_note = "one run each"
     else:
