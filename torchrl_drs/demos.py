@@ -617,7 +617,12 @@ def record_scripted_demos(
                 "as it is (allow_missing_models=True; drs-demos --allow-missing-models)."
             )
     if per_model:
-        _write_models(partial.with_suffix(".json"), saved_models, per_model)
+        try:
+            _write_models(partial.with_suffix(".json"), saved_models, per_model)
+        except BaseException:  # as for a failed recording: an existing ``out`` stays as it was
+            partial.unlink(missing_ok=True)
+            partial.with_suffix(".json").unlink(missing_ok=True)
+            raise
     os.replace(partial, out)
     os.replace(partial.with_suffix(".json"), out.with_suffix(".json"))
     if verbose:
@@ -636,8 +641,8 @@ def _write_models(
 
     ManiSkill's ``RecordEpisode`` records no model id; with it beside each episode a
     set's coverage of the env's models can be checked from the file alone. Readers of
-    the format (ManiSkill's replay tools, :func:`load_maniskill_demos`) ignore the
-    extra keys.
+    the format (ManiSkill's ``replay_trajectory``, :func:`load_maniskill_demos`) read
+    the keys they name, so the extra ones are ignored.
     """
     meta = json.loads(meta_path.read_text())
     episodes = meta.get("episodes", [])
