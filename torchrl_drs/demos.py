@@ -530,6 +530,11 @@ def record_scripted_demos(
     # recorded under a temporary name, renamed onto ``out`` only when the set is complete:
     # a refused or failed recording leaves an existing file as it was
     partial = out.with_name(f".{out.stem}.partial.h5")
+
+    def discard_partial() -> None:  # a refused or failed recording leaves no partial files
+        partial.unlink(missing_ok=True)
+        partial.with_suffix(".json").unlink(missing_ok=True)
+
     env = RecordEpisode(
         env,
         output_dir=str(out.parent),
@@ -590,8 +595,7 @@ def record_scripted_demos(
                 print(f"  {done}/{num} demos, {attempts} attempts")
     except BaseException:
         env.close()
-        partial.unlink(missing_ok=True)
-        partial.with_suffix(".json").unlink(missing_ok=True)
+        discard_partial()
         raise
     env.close()  # RecordEpisode writes the .json here
     seconds = time.perf_counter() - t0
@@ -608,20 +612,17 @@ def record_scripted_demos(
         if verbose:
             print(f"  demos per model: {per_model}")
         if missing and not allow_missing_models:
-            partial.unlink(missing_ok=True)
-            partial.with_suffix(".json").unlink(missing_ok=True)
+            discard_partial()
             raise RuntimeError(
                 f"record_scripted_demos: no demo of {len(missing)} of the {len(per_model)} models "
                 f"({missing[:8]}): the set would leave them out of the top stage buffer. "
                 "Fix: raise max_attempts, improve the policy for those models, or keep the set "
                 "as it is (allow_missing_models=True; drs-demos --allow-missing-models)."
             )
-    if per_model:
         try:
             _write_models(partial.with_suffix(".json"), saved_models, per_model)
         except BaseException:  # as for a failed recording: an existing ``out`` stays as it was
-            partial.unlink(missing_ok=True)
-            partial.with_suffix(".json").unlink(missing_ok=True)
+            discard_partial()
             raise
     os.replace(partial, out)
     os.replace(partial.with_suffix(".json"), out.with_suffix(".json"))
