@@ -30,18 +30,27 @@ exceeds it), so both train every head on every update once it has data; the head
 get failure data when the first episodes end (step 12,800: 128 envs x the 100-step
 time limit).
 
-What is timed: both loops run ``--total-steps`` env steps from scratch; the rate is
-over the steps from ``--measure-from`` on (the discriminator trains throughout
-them), wall and process CPU time (``ours``: stamped as each metrics row is written,
-``MetricsCSV.log`` wrapped in this process; ``hand``: the same two clocks at the
-same steps). The per-piece table gives ms per 1000 env steps of the measured steps
-in each piece, ``ours`` from the trainer's own timeit phases (metrics.csv
-``time/<phase>_s``, :data:`torchrl_drs.metrics.PHASES`), ``hand`` from
-``perf_counter`` around the same pieces; ``rest`` is what the phases leave out.
-Rounds alternate the order (ours hand, hand ours, ...) so that the drift of a shared
-machine hits both alike; the headline is the median (and quartiles) of the
-per-round ratio ``ours / hand`` of the wall rates (goal >= 0.90). The last line is
-exactly ``ours/hand-written = X.XX (quartiles A-B)``.
+What is timed: both loops run ``--total-steps`` env steps from scratch; the rates
+are over the steps from ``--measure-from`` on (the discriminator trains throughout
+them), wall and process CPU time. By default the hand-written loop runs *inside*
+``train()``'s process, window by window: each time ``train()`` ends a logging window
+(``log_window``), the hand-written loop runs its own window of the same
+``--log-every`` env steps, with its own torch random stream (swapped in and out, so
+neither loop changes the other's draws). Each window is timed on its own clocks, so
+every ours window has a hand window of the same steps right beside it in time, and
+the drift of a shared machine (these vCPUs' speed moves by 20% between runs minutes
+apart, with nothing else running) hits both alike. Rounds alternate which of the pair
+runs first (even rounds: ours' window, then the hand one; odd rounds: the hand one
+first). ``--sequential`` runs each loop as a whole run of its own instead (the rounds
+alternate the order), as this script did before.
+
+The per-piece table gives ms per 1000 env steps of the measured steps in each piece,
+``ours`` from the trainer's own timeit phases (metrics.csv ``time/<phase>_s``,
+:data:`torchrl_drs.metrics.PHASES`), ``hand`` from ``perf_counter`` around the same
+pieces; ``rest`` is what the phases leave out. The headline is the median (and
+quartiles) over rounds of the ratio ``ours / hand`` of the wall rates over the
+round's measured windows together (goal >= 0.90); the spread of single window pairs
+is printed too. The last line is exactly ``ours/hand-written = X.XX (quartiles A-B)``.
 
 ``--hand-sparse`` adds a third loop per round: the hand-written one without DrS (the
 env's sparse reward stored and sampled, no stage buffers, no discriminator), and
@@ -53,11 +62,12 @@ hand-written loops use ``torch.optim.Adam(fused=True)``, what a hand-written loo
 would. ``--hand-direct-adam`` gives them ``DirectAdam`` too, which shows the ratio
 without the optimiser step's Python on either side.
 
-Usage (default: 4 rounds, about 3 minutes on an idle core)::
+Usage (default: 4 rounds, about 2 minutes on an idle core)::
 
     OMP_NUM_THREADS=1 python benchmarks/bench_loop_limit.py
     OMP_NUM_THREADS=1 python benchmarks/bench_loop_limit.py --hand-sparse
     OMP_NUM_THREADS=1 python benchmarks/bench_loop_limit.py --rounds 6 --total-steps 32768
+    OMP_NUM_THREADS=1 python benchmarks/bench_loop_limit.py --sequential
 
 This is a script, not a test: it asserts nothing about speed.
 """
@@ -299,22 +309,28 @@ class HandLoop:
         self.acc_sum += acc
         self.disc_steps += 1
 
-    def run(self, measure_from: int) -> dict[str, float]:
-        from tensordict import TensorDict
-
-        env, n = self.env, self.n_envs
-        td = env.reset()
-        obs = td["observation"]
-        step, stamps, next_log = 0, {}, self.log_every
+    def start(self, measure_from: int) -> None:
+        """Resets the env and the window counters; :meth:`advance` then runs the loop."""
+        self.td = self.env.reset()
+        self.cur_obs = self.td["observation"]
+        self.step, self.stamps, self.next_log = 0, {}, self.log_every
+        self.measure_from = measure_from
         self.episodes, self.successes = 0, torch.zeros((), dtype=torch.long)
         self.acc_sum, self.rew_sum, self.loss_sum = (
             torch.zeros(self.K),
             torch.zeros(()),
             torch.zeros(()),
         )
+
+    def advance(self, until: int) -> None:
+        """Runs the loop until ``until`` env steps (or ``total_steps``) are done."""
+        from tensordict import TensorDict
+
+        env, n, obs, measure_from = self.env, self.n_envs, self.cur_obs, self.measure_from
+        stamps, step, next_log = self.stamps, self.step, self.next_log
         clock = time.perf_counter
         t = self.t
-        while step < self.total:
+        while step < min(until, self.total):
             timing = step >= measure_from
             if timing and measure_from not in stamps:
                 stamps[measure_from] = (time.perf_counter(), time.process_time())
@@ -383,8 +399,14 @@ class HandLoop:
                 stamps[step] = (time.perf_counter(), time.process_time())
                 if timing:
                     t["logging"] += clock() - l0
-        (w0, c0), (w1, c1) = stamps[measure_from], stamps[step]
-        res = {"steps": step - measure_from, "wall": w1 - w0, "cpu": c1 - c0, **t}
+        self.cur_obs, self.step, self.next_log = obs, step, next_log
+
+    def run(self, measure_from: int) -> dict[str, float]:
+        """The whole loop in one go: rates and pieces over the steps from ``measure_from`` on."""
+        self.start(measure_from)
+        self.advance(self.total)
+        (w0, c0), (w1, c1) = self.stamps[measure_from], self.stamps[self.step]
+        res = {"steps": self.step - measure_from, "wall": w1 - w0, "cpu": c1 - c0, **self.t}
         res["disc_steps"] = self.disc_steps
         return res
 
@@ -394,10 +416,104 @@ def run_hand(args: argparse.Namespace, demos: Path, drs: bool = True) -> dict[st
     return loop.run(args.measure_from)
 
 
+# ------------------------------------------------------------------ interleaved
+class _RNG:
+    """A loop's own torch CPU random stream, swapped in around its windows.
+
+    The hand-written loops run inside ``train()``'s process: without this, their draws
+    would move the trainer's stream (and theirs would depend on ours).
+    """
+
+    def __init__(self) -> None:
+        self.state = torch.get_rng_state()
+
+    def __enter__(self) -> None:
+        self.outer = torch.get_rng_state()
+        torch.set_rng_state(self.state)
+
+    def __exit__(self, *exc) -> None:
+        self.state = torch.get_rng_state()
+        torch.set_rng_state(self.outer)
+
+
+def run_interleaved(
+    args: argparse.Namespace, demos: Path, out: Path, names: list[str], lead: bool
+) -> tuple[dict[str, list[dict[str, float]]], dict[str, HandLoop]]:
+    """One ``train()`` run with the hand-written loops stepped window by window beside it.
+
+    After each of ``train()``'s logging windows (``log_window`` returns), every
+    hand-written loop in ``names`` runs its own window of the same ``--log-every`` env
+    steps: the same steps as that ours window (``lead=False``) or the next one
+    (``lead=True``, so that a hand window runs first), each timed on its own (wall and
+    process CPU) and with its own random stream. Ours' windows are timed from the
+    end of the hand windows to the end of its next ``log_window``, so neither loop's
+    clock holds the other's work. Returns the measured windows (from ``--measure-from``)
+    of each loop (``steps``, ``wall``, ``cpu`` and the pieces) and the hand-written loops.
+    """
+    import torchrl_drs.trainer as trainer
+
+    hands, rngs = {}, {}
+    for name in names:
+        hands[name] = HandLoop(args, demos, drs=name == "hand")  # seeds torch itself
+        hands[name].start(args.measure_from)
+        rngs[name] = _RNG()
+    windows: dict[str, list[dict[str, float]]] = {"ours": [], **{n: [] for n in names}}
+    clock = {"wall": time.perf_counter(), "cpu": time.process_time(), "step": 0}
+    orig = trainer.log_window  # AttributeError if it is gone: no silent fallback
+
+    def log_window(state, *a, _orig=orig, **kw):
+        metrics = _orig(state, *a, **kw)
+        wall, cpu, step = time.perf_counter(), time.process_time(), int(state.step)
+        if clock["step"] >= args.measure_from and step - clock["step"] == args.log_every:
+            row = {"steps": step - clock["step"], "wall": wall - clock["wall"]}
+            row["cpu"] = cpu - clock["cpu"]
+            row.update({p: float(metrics[f"time/{p}_s"]) for p in PIECES})
+            windows["ours"].append(row)
+        target = state.next_log if lead else step  # next_log: where ours' next window ends
+        for name, hand in hands.items():
+            if hand.step >= min(target, hand.total):
+                continue
+            before, pieces = hand.step, dict(hand.t)
+            w0, c0 = time.perf_counter(), time.process_time()
+            with rngs[name]:
+                hand.advance(target)
+            w1, c1 = time.perf_counter(), time.process_time()
+            if before >= args.measure_from and hand.step - before == args.log_every:
+                row = {"steps": hand.step - before, "wall": w1 - w0, "cpu": c1 - c0}
+                row.update({p: hand.t[p] - pieces[p] for p in PIECES})
+                windows[name].append(row)
+        clock.update(wall=time.perf_counter(), cpu=time.process_time(), step=step)
+        return metrics
+
+    trainer.log_window = log_window
+    try:
+        trainer.train(compose(args, demos, args.ours_override), out)
+    finally:
+        trainer.log_window = orig
+    return windows, hands
+
+
+def _total(rows: list[dict[str, float]]) -> dict[str, float]:
+    """Windows summed into one run's totals (the shape ``run_ours`` / ``run_hand`` return)."""
+    return {k: sum(r[k] for r in rows) for k in rows[0]}
+
+
 # ------------------------------------------------------------------------ main
 def _fmt(values: list[float], digits: int = 0) -> str:
     q1, q3 = quartiles(values)
     return f"{statistics.median(values):.{digits}f} [{q1:.{digits}f}-{q3:.{digits}f}]"
+
+
+def _print_round(
+    r: int, name: str, res: dict[str, float], args: argparse.Namespace, note: str = ""
+) -> None:
+    print(
+        f"  round {r} {name:<11}: {res['steps'] / res['wall']:6.0f} env-steps/s wall, "
+        f"{res['steps'] / res['cpu']:6.0f} per CPU-s over steps {args.measure_from}-"
+        f"{args.measure_from + int(res['steps'])}; other jobs' load {res['load']:.2f} cores"
+        + (f" ({note})" if note else ""),
+        flush=True,
+    )
 
 
 def main() -> None:
@@ -427,9 +543,20 @@ def main() -> None:
         help="the hand-written loops step their optimisers with the library's DirectAdam (as ours "
         "does) instead of torch's fused Adam: the ratio without the optimiser step's Python",
     )
+    parser.add_argument(
+        "--sequential",
+        action="store_true",
+        help="each loop a whole run of its own per round (the rounds alternate the order), "
+        "instead of the hand-written loops stepped window by window inside ours' run",
+    )
     args = parser.parse_args()
     if args.measure_from % args.log_every or args.measure_from >= args.total_steps:
         parser.error("--measure-from must be a multiple of --log-every below --total-steps")
+    if args.total_steps % args.log_every:
+        parser.error(
+            f"--total-steps ({args.total_steps}) must be a multiple of --log-every "
+            f"({args.log_every}): every measured window is one pair"
+        )
     torch.set_num_threads(1)
     print(
         f"machine: {platform.processor() or platform.machine()}, os.cpu_count()={os.cpu_count()}, "
@@ -446,33 +573,49 @@ def main() -> None:
     if args.hand_sparse:
         results["hand-sparse"] = []
     load, t_start = OtherLoad(), time.perf_counter()
+    # per-window ratios of the interleaved rounds: name -> [rate of ours / rate of name]
+    paired: dict[str, list[tuple[float, float]]] = {n: [] for n in results if n != "ours"}
     for r in range(args.rounds):
-        order = list(results) if r % 2 == 0 else list(results)[::-1]
-        for name in order:
-            gc.collect()
-            run_load = OtherLoad()
+        if args.sequential:
+            order = list(results) if r % 2 == 0 else list(results)[::-1]
+            for name in order:
+                gc.collect()
+                run_load = OtherLoad()
+                if name == "ours":
+                    res = run_ours(args, demos, tmp / f"ours{r}")
+                else:
+                    res = run_hand(args, demos, drs=name == "hand")
+                res["load"] = run_load.cores()
+                results[name].append(res)
+                _print_round(r, name, res, args)
+            continue
+        gc.collect()
+        run_load = OtherLoad()
+        hands = [n for n in results if n != "ours"]
+        windows, _ = run_interleaved(args, demos, tmp / f"ours{r}", hands, lead=r % 2 == 1)
+        cores = run_load.cores()
+        for name, rows in windows.items():
+            if len(rows) != len(windows["ours"]):
+                raise RuntimeError(
+                    f"round {r}: {len(rows)} measured windows of {name} against "
+                    f"{len(windows['ours'])} of ours; they must pair one to one"
+                )
+            res = {**_total(rows), "load": cores}
             if name == "ours":
-                res = run_ours(args, demos, tmp / f"ours{r}")
+                res["windows"] = len(rows)
             else:
-                res = run_hand(args, demos, drs=name == "hand")
-            res["load"] = run_load.cores()
+                for o, h in zip(windows["ours"], rows, strict=True):
+                    paired[name].append((h["wall"] / o["wall"], h["cpu"] / o["cpu"]))
             results[name].append(res)
-            print(
-                f"  round {r} {name:<11}: {res['steps'] / res['wall']:6.0f} env-steps/s wall, "
-                f"{res['steps'] / res['cpu']:6.0f} per CPU-s over steps {args.measure_from}-"
-                f"{args.measure_from + int(res['steps'])}; other jobs' load {res['load']:.2f} cores",
-                flush=True,
-            )
+            _print_round(r, name, res, args, note="hand windows first" if r % 2 else "")
     elapsed = time.perf_counter() - t_start
     tmp_dir.cleanup()
-    pairs = list(zip(results["ours"], results["hand"], strict=True))
-    wall = [o["steps"] / o["wall"] / (h["steps"] / h["wall"]) for o, h in pairs]
-    cpu = [o["steps"] / o["cpu"] / (h["steps"] / h["cpu"]) for o, h in pairs]
+    mode = "sequential runs" if args.sequential else "interleaved window by window"
     print(
         f"\npoint_pick_place_train, algo=sac_cpu, reward=drs, phase=learn, disc batch "
-        f"{args.disc_batch_size}; {args.rounds} rounds of {args.total_steps} env steps per loop, "
-        f"measured from step {args.measure_from}; other jobs' load {load.cores():.2f} cores over "
-        f"{elapsed / 60:.1f} min"
+        f"{args.disc_batch_size}; {args.rounds} rounds ({mode}) of {args.total_steps} env steps "
+        f"per loop, measured from step {args.measure_from}; other jobs' load {load.cores():.2f} "
+        f"cores over {elapsed / 60:.1f} min"
     )
     for name in results:
         rs = results[name]
@@ -480,15 +623,38 @@ def main() -> None:
             f"  {name:<11} env-steps/s: wall {_fmt([x['steps'] / x['wall'] for x in rs])}, "
             f"per CPU-second {_fmt([x['steps'] / x['cpu'] for x in rs])}"
         )
-    print(f"  ours/hand per CPU-second: {_fmt(cpu, 2)}")
-    if args.hand_sparse:  # what DrS costs a hand-written loop (its sparse-reward SAC alone)
-        hs = list(zip(results["hand"], results["hand-sparse"], strict=True))
+    rounds = {  # per round: ours' rate / the hand loop's, wall and CPU
+        n: [
+            (h["wall"] / o["wall"], h["cpu"] / o["cpu"])
+            for o, h in zip(results["ours"], results[n], strict=True)
+        ]
+        for n in results
+        if n != "ours"
+    }
+    print(
+        f"  ours/hand per round: wall {_fmt([w for w, _ in rounds['hand']], 2)}, "
+        f"per CPU-second {_fmt([c for _, c in rounds['hand']], 2)}"
+    )
+    if not args.sequential:
         print(
-            "  hand drs/sparse: wall "
-            + _fmt([(d["steps"] / d["wall"]) / (s["steps"] / s["wall"]) for d, s in hs], 2)
-            + ", per CPU-second "
-            + _fmt([(d["steps"] / d["cpu"]) / (s["steps"] / s["cpu"]) for d, s in hs], 2)
+            f"  ours/hand per window pair ({len(paired['hand'])} pairs of {args.log_every} env "
+            f"steps): wall {_fmt([w for w, _ in paired['hand']], 2)}, per CPU-second "
+            f"{_fmt([c for _, c in paired['hand']], 2)}"
         )
+    if args.hand_sparse:  # what DrS costs a hand-written loop (its sparse-reward SAC alone)
+        # the ratio of two ours-relative ratios: hand-sparse's wall over hand's
+        hs = list(zip(rounds["hand"], rounds["hand-sparse"], strict=True))
+        line = (
+            f"  hand drs/sparse per round: wall {_fmt([s_ / d for (d, _), (s_, _) in hs], 2)}, "
+            f"per CPU-second {_fmt([s_ / d for (_, d), (_, s_) in hs], 2)}"
+        )
+        if not args.sequential:
+            ws = [
+                s_ / d
+                for (d, _), (s_, _) in zip(paired["hand"], paired["hand-sparse"], strict=True)
+            ]
+            line += f"; per window pair {_fmt(ws, 2)}"
+        print(line)
     print("\n  ms per 1000 env steps (median over rounds)")
     print(f"    {'piece':<26} {'ours':>8} {'hand':>8} {'ours - hand':>12}")
     for piece in (*PIECES, "rest", "total"):
@@ -505,11 +671,15 @@ def main() -> None:
         o = statistics.median(ms(x) for x in results["ours"])
         h = statistics.median(ms(x) for x in results["hand"])
         print(f"    {LABELS.get(piece, piece):<26} {o:8.1f} {h:8.1f} {o - h:12.1f}")
-    windows = results["ours"][0]["windows"]
-    print(
-        f"  (ours: the discriminator trained in {min(x['disc_windows'] for x in results['ours'])}"
-        f"/{windows} measured windows; hand: {min(x['disc_steps'] for x in results['hand'])} disc steps)"
-    )
+    if args.sequential:
+        windows = results["ours"][0]["windows"]
+        print(
+            f"  (ours: the discriminator trained in "
+            f"{min(x['disc_windows'] for x in results['ours'])}/{windows} measured windows; "
+            f"hand: {min(x['disc_steps'] for x in results['hand'])} disc steps)"
+        )
+    # the headline: per round (interleaved: over the round's paired windows together)
+    wall = [w for w, _ in rounds["hand"]]
     q1, q3 = quartiles(wall)
     print(f"ours/hand-written = {statistics.median(wall):.2f} (quartiles {q1:.2f}-{q3:.2f})")
 
