@@ -4,28 +4,16 @@ from __future__ import annotations
 
 import argparse
 import csv
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
 import torch
-
-REPO = Path(__file__).resolve().parents[1]
+from benchmark_scripts import load_benchmark
 
 
 @pytest.fixture(scope="module")
 def bench():
-    sys.path.insert(0, str(REPO / "benchmarks"))  # the script imports its siblings
-    try:
-        spec = importlib.util.spec_from_file_location(
-            "bench_loop_limit", REPO / "benchmarks" / "bench_loop_limit.py"
-        )
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        yield module
-    finally:
-        sys.path.remove(str(REPO / "benchmarks"))
+    return load_benchmark("bench_loop_limit")
 
 
 def _rows(path: Path) -> list[dict[str, str]]:

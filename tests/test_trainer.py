@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 import csv
-import importlib.util
-import sys
-from pathlib import Path
 
 import pytest
 import torch
+from benchmark_scripts import load_benchmark
 from hydra import compose, initialize_config_module
 
 from torchrl_drs.trainer import PHASES, train
 
-REPO = Path(__file__).resolve().parents[1]
 #: The phases train() must report (what benchmarks/bench_drs_overhead.py and users read).
 EXPECTED = (
     "collect",
@@ -63,21 +60,8 @@ def test_train_logs_every_timeit_phase_per_window(rows):
         assert any(v > 0 for v in values), phase  # each phase ran in some window
 
 
-def _bench():
-    sys.path.insert(0, str(REPO / "benchmarks"))
-    try:
-        spec = importlib.util.spec_from_file_location(
-            "bench_drs_overhead", REPO / "benchmarks" / "bench_drs_overhead.py"
-        )
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        return module
-    finally:
-        sys.path.remove(str(REPO / "benchmarks"))
-
-
 def test_overhead_benchmark_reads_the_trainer_phases(rows):
-    bench = _bench()
+    bench = load_benchmark("bench_drs_overhead")
     assert set(bench.PHASES) <= set(PHASES)
     ms = bench.phase_ms_per_round(rows, 0)
     assert set(ms) == set(bench.PHASES) and ms["agent_update"] > 0
