@@ -172,3 +172,19 @@ def test_episode_init_is_maniskills_on_the_cpu_and_indexes_scenes_on_partial_res
     assert (base.target_link_pos[1:] == 7.0).all() and (base.target_joint_axis[1:] == 7.0).all()
     assert not (base.target_link_pos[0] == 7.0).any()
     env.close()
+
+
+def test_a_stratified_recording_that_runs_out_says_which_successes_it_left_out(tmp_path):
+    # faucet-train-009 (a lever on a vertical axis) is the script's easiest design and
+    # faucet-train-001 (a cross on a horizontal axis) one it never solves: with a quota
+    # of one demo each, the lever's later successes are left out and the set cannot fill
+    ids = ["faucet-train-009", "faucet-train-001"]
+    with pytest.raises(RuntimeError) as err:
+        tf.FAMILY.make_demos(
+            2, tmp_path / "d.h5", verbose=False, model_ids=ids, stratify=True, max_attempts=8
+        )
+    message = str(err.value)
+    assert "only 1 of 2" in message and "quota of 1 demos (stratify)" in message
+    assert "{'faucet-train-009': " in message and "['faucet-train-001']" in message
+    assert "--no-stratify" in message
+    assert not list(tmp_path.glob("*.h5")) and not list(tmp_path.glob(".*partial*"))

@@ -548,6 +548,7 @@ def record_scripted_demos(
     max_attempts = max_attempts if max_attempts is not None else 3 * num + 10
     quota = -(-num // len(models)) if stratify and models else None
     per_model: dict[str, int] = dict.fromkeys(models, 0)
+    dropped: dict[str, int] = {}  # successes left out because their model had its quota
     saved_models: list[str | None] = []  # the model of each saved episode, in file order
     low = torch.as_tensor(base.single_action_space.low, dtype=torch.float32)
     high = torch.as_tensor(base.single_action_space.high, dtype=torch.float32)
@@ -556,11 +557,11 @@ def record_scripted_demos(
     try:
         while done < num:
             if attempts >= max_attempts:
-                raise RuntimeError(
+                raise RuntimeError(_attempts_error(
                     f"record_scripted_demos: only {done} of {num} episodes of {env_id} by "
-                    f"{source_desc} succeeded in {attempts} attempts ({env_kwargs}). Fix: raise "
-                    "max_attempts, or improve the policy for these models."
-                )
+                    f"{source_desc} succeeded in {attempts} attempts ({env_kwargs}).",
+                    per_model, dropped, quota,
+                ))  # fmt: skip
             _, info = env.reset(seed=seed + attempts)
             attempts += 1
             phase, t, infos = np.asarray(0), 0, [info]
@@ -576,6 +577,8 @@ def record_scripted_demos(
                 if bool(terminated[0]) or bool(truncated[0]):
                     break
             full = quota is not None and model is not None and per_model.get(model, 0) >= quota
+            if bool(info["success"][0]) and full:
+                dropped[model] = dropped.get(model, 0) + 1
             if bool(info["success"][0]) and not full:
                 env.flush_trajectory(save=True)
                 # RecordEpisode has no public handle on the group it just wrote; its open
@@ -592,7 +595,15 @@ def record_scripted_demos(
             else:
                 env.flush_trajectory(save=False)
             if verbose and attempts % 10 == 0:
-                print(f"  {done}/{num} demos, {attempts} attempts")
+                left_out = sum(dropped.values())
+                print(
+                    f"  {done}/{num} demos, {attempts} attempts"
+                    + (
+                        f" ({left_out} more successes over a model's quota of {quota})"
+                        if left_out
+                        else ""
+                    )
+                )
     except BaseException:
         env.close()
         discard_partial()
@@ -633,6 +644,38 @@ def record_scripted_demos(
             f"{stats['steps_per_demo']:.0f} steps per demo"
         )
     return stats
+
+
+def _attempts_error(
+    head: str, per_model: dict[str, int], dropped: dict[str, int], quota: int | None
+) -> str:
+    """The message of a recording that ran out of attempts: ``head``, then why and the fix.
+
+    With ``stratify`` a success of a model that already has its ``quota`` of demos is
+    left out; when some models never succeed, such a set cannot reach ``num`` however
+    many attempts it gets, so the message names the full models, the ones without a
+    demo and ``--no-stratify``.
+
+    Examples:
+        >>> print(_attempts_error("only 3 of 4 succeeded.", {"a": 2, "b": 1}, {}, None))
+        only 3 of 4 succeeded. Fix: raise max_attempts, or improve the policy for these models.
+        >>> print(_attempts_error("only 2 of 4 succeeded.", {"a": 2, "b": 0}, {"a": 5}, 2))
+        ... # doctest: +NORMALIZE_WHITESPACE
+        only 2 of 4 succeeded. 5 more successes were left out because their model already
+        had its quota of 2 demos (stratify): {'a': 5}; no demo yet of 1 of the 2 models
+        (['b']). Fix: keep every success (stratify=False; drs-demos --no-stratify), raise
+        max_attempts, or improve the policy for the models without a demo.
+    """
+    if not dropped:
+        return f"{head} Fix: raise max_attempts, or improve the policy for these models."
+    missing = [m for m, n in per_model.items() if n == 0]
+    return (
+        f"{head} {sum(dropped.values())} more successes were left out because their model "
+        f"already had its quota of {quota} demos (stratify): {dropped}; no demo yet of "
+        f"{len(missing)} of the {len(per_model)} models ({missing[:8]}). Fix: keep every "
+        "success (stratify=False; drs-demos --no-stratify), raise max_attempts, or improve "
+        "the policy for the models without a demo."
+    )
 
 
 def _write_models(
