@@ -557,11 +557,11 @@ def record_scripted_demos(
     try:
         while done < num:
             if attempts >= max_attempts:
-                raise RuntimeError(_attempts_error(
+                head = (
                     f"record_scripted_demos: only {done} of {num} episodes of {env_id} by "
-                    f"{source_desc} succeeded in {attempts} attempts ({env_kwargs}).",
-                    per_model, dropped, quota,
-                ))  # fmt: skip
+                    f"{source_desc} succeeded in {attempts} attempts ({env_kwargs})."
+                )
+                raise RuntimeError(_attempts_error(head, per_model, dropped, quota))
             _, info = env.reset(seed=seed + attempts)
             attempts += 1
             phase, t, infos = np.asarray(0), 0, [info]
@@ -577,9 +577,10 @@ def record_scripted_demos(
                 if bool(terminated[0]) or bool(truncated[0]):
                     break
             full = quota is not None and model is not None and per_model.get(model, 0) >= quota
-            if bool(info["success"][0]) and full:
+            success = bool(info["success"][0])
+            if success and full:  # left out: its model has its quota (stratify)
                 dropped[model] = dropped.get(model, 0) + 1
-            if bool(info["success"][0]) and not full:
+            if success and not full:
                 env.flush_trajectory(save=True)
                 # RecordEpisode has no public handle on the group it just wrote; its open
                 # file and episode counter are the only way to add the indicators beside it
