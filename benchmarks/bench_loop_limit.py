@@ -77,6 +77,7 @@ from __future__ import annotations
 import argparse
 import csv
 import gc
+import math
 import os
 import platform
 import statistics
@@ -468,6 +469,10 @@ def run_interleaved(
             row = {"steps": step - clock["step"], "wall": wall - clock["wall"]}
             row["cpu"] = cpu - clock["cpu"]
             row.update({p: float(metrics[f"time/{p}_s"]) for p in PIECES})
+            # whether the discriminator trained in the window (as run_ours counts it)
+            row["disc_windows"] = float(
+                math.isfinite(float(metrics.get("disc/accuracy_head0", math.nan)))
+            )
             windows["ours"].append(row)
         target = state.next_log if lead else step  # next_log: where ours' next window ends
         for name, hand in hands.items():
@@ -592,7 +597,7 @@ def main() -> None:
         gc.collect()
         run_load = OtherLoad()
         hands = [n for n in results if n != "ours"]
-        windows, _ = run_interleaved(args, demos, tmp / f"ours{r}", hands, lead=r % 2 == 1)
+        windows, loops = run_interleaved(args, demos, tmp / f"ours{r}", hands, lead=r % 2 == 1)
         cores = run_load.cores()
         for name, rows in windows.items():
             if len(rows) != len(windows["ours"]):
@@ -604,6 +609,7 @@ def main() -> None:
             if name == "ours":
                 res["windows"] = len(rows)
             else:
+                res["disc_steps"] = loops[name].disc_steps  # the whole run's, as run_hand's
                 for o, h in zip(windows["ours"], rows, strict=True):
                     paired[name].append((h["wall"] / o["wall"], h["cpu"] / o["cpu"]))
             results[name].append(res)
@@ -671,13 +677,12 @@ def main() -> None:
         o = statistics.median(ms(x) for x in results["ours"])
         h = statistics.median(ms(x) for x in results["hand"])
         print(f"    {LABELS.get(piece, piece):<26} {o:8.1f} {h:8.1f} {o - h:12.1f}")
-    if args.sequential:
-        windows = results["ours"][0]["windows"]
-        print(
-            f"  (ours: the discriminator trained in "
-            f"{min(x['disc_windows'] for x in results['ours'])}/{windows} measured windows; "
-            f"hand: {min(x['disc_steps'] for x in results['hand'])} disc steps)"
-        )
+    windows = results["ours"][0]["windows"]
+    print(
+        f"  (ours: the discriminator trained in "
+        f"{min(x['disc_windows'] for x in results['ours']):.0f}/{windows} measured windows; "
+        f"hand: {min(x['disc_steps'] for x in results['hand'])} disc steps)"
+    )
     # the headline: per round (interleaved: over the round's paired windows together)
     wall = [w for w, _ in rounds["hand"]]
     q1, q3 = quartiles(wall)
