@@ -8,12 +8,12 @@ from pathlib import Path
 
 import pytest
 import torch
-from benchmark_scripts import load_benchmark
+from repo_scripts import load_script
 
 
 @pytest.fixture(scope="module")
 def bench():
-    return load_benchmark("bench_loop_limit")
+    return load_script("benchmarks", "bench_loop_limit")
 
 
 def _rows(path: Path) -> list[dict[str, str]]:

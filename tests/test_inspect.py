@@ -185,13 +185,10 @@ def test_a_reuse_run_logs_its_frozen_heads_saturation_and_warns_on_a_flat_one(
 def _recipe(name: str):
     """A module of ``recipes/`` (not a package), its doctests run."""
     import doctest
-    import importlib.util
-    from pathlib import Path
 
-    path = Path(__file__).parents[1] / "recipes" / f"{name}.py"
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    from repo_scripts import load_script
+
+    module = load_script("recipes", name)
     result = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert result.attempted >= 5 and result.failed == 0
     return module

@@ -6,8 +6,8 @@ import csv
 
 import pytest
 import torch
-from benchmark_scripts import load_benchmark
 from hydra import compose, initialize_config_module
+from repo_scripts import load_script
 
 from torchrl_drs.trainer import PHASES, train
 
@@ -61,7 +61,7 @@ def test_train_logs_every_timeit_phase_per_window(rows):
 
 
 def test_overhead_benchmark_reads_the_trainer_phases(rows):
-    bench = load_benchmark("bench_drs_overhead")
+    bench = load_script("benchmarks", "bench_drs_overhead")
     assert set(bench.PHASES) <= set(PHASES)
     ms = bench.phase_ms_per_round(rows, 0)
     assert set(ms) == set(bench.PHASES) and ms["agent_update"] > 0
