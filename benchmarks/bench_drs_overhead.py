@@ -4,7 +4,8 @@ Part 1 (the ratio). ``torchrl_drs.trainer.train`` runs twice per repeat on real
 ManiSkill3 PickCube-v1 (CPU simulation), with the same env, budget, seed and SAC
 settings, once with ``reward=sparse`` (plain SAC on the env's sparse reward) and
 once with ``reward=drs`` in ``phase=learn`` (stage buffers filled every round, one
-discriminator step per SAC update, the DrS reward recomputed at sample time). The
+discriminator step per SAC update, or per ``--disc-every`` updates, the DrS reward
+recomputed at sample time). The
 order alternates per repeat (drs sparse, sparse drs, ...) so that drift of this
 noisy machine hits both alike.
 
@@ -130,6 +131,7 @@ def compose(reward: str, args: argparse.Namespace, demos: str | None):
         ]
     if reward == "drs":
         overrides.append(f"reward.disc.batch_size={args.disc_batch_size}")
+        overrides.append(f"reward.disc.every={args.disc_every}")
         if demos:
             overrides.append(f"demos={demos}")
     with initialize_config_module("torchrl_drs.conf", version_base=None):
@@ -287,7 +289,8 @@ def report_train(args: argparse.Namespace, results: dict[str, list[dict[str, flo
     if args.preset == "sac_cpu":
         print(
             f"\nPart 1: train() on point_pick_place_train, algo=sac_cpu as configured (128 envs, "
-            f"UTD 1/16, 2x128, batch 256), disc batch {args.disc_batch_size}, {args.total_steps} "
+            f"UTD 1/16, 2x128, batch 256), disc batch {args.disc_batch_size}, a disc step every "
+            f"{args.disc_every} update(s), {args.total_steps} "
             f"env steps, measured from step {args.measure_from} (the discriminator trains from "
             f"the first episode ends, step 12800), {args.repeats} repeats per reward"
         )
@@ -295,7 +298,8 @@ def report_train(args: argparse.Namespace, results: dict[str, list[dict[str, flo
         print(
             f"\nPart 1: train() on PickCube-v1, {args.total_steps} env steps, updates from step "
             f"{args.learning_starts} ({args.utd} per env step), {args.num_envs} envs, batch "
-            f"{args.batch_size}, disc batch {args.disc_batch_size}, {args.repeats} repeats per reward"
+            f"{args.batch_size}, disc batch {args.disc_batch_size}, a disc step every "
+            f"{args.disc_every} update(s), {args.repeats} repeats per reward"
         )
     cols = (
         ("steady", "steady env-steps/s"),
@@ -584,20 +588,22 @@ def run_micro(args: argparse.Namespace, sparse_round_s: float | None) -> None:
     n_updates = max(1, round(args.train_every * args.utd))
     med = {k: statistics.median(v) for k, v in ms.items()}
     transform_ms = med["rb.sample, drs (reward transform)"] - med["rb.sample, sparse"]
+    disc_steps = n_updates / args.disc_every  # per round, on average
     extra_ms = (
-        n_updates * (transform_ms + med["disc step (as in trainer)"])
+        n_updates * transform_ms
+        + disc_steps * med["disc step (as in trainer)"]
         + med["StageBuffers.extend (1 round)"]
     )
     print(
-        f"  DrS adds per training round ({n_updates} updates): {extra_ms:.1f} ms "
-        f"= {n_updates} x (reward transform {transform_ms:.3f} + disc step "
-        f"{med['disc step (as in trainer)']:.3f}) + one extend"
+        f"  DrS adds per training round ({n_updates} updates, {disc_steps:g} disc steps): "
+        f"{extra_ms:.1f} ms = {n_updates} x reward transform {transform_ms:.3f} + {disc_steps:g} x "
+        f"disc step {med['disc step (as in trainer)']:.3f} + one extend"
     )
     fast_ms = (
-        n_updates
+        n_updates * transform_ms
+        + disc_steps
         * (
-            transform_ms
-            + med["disc step (as in trainer)"]
+            med["disc step (as in trainer)"]
             - med["  disc: StageBuffers.sample only"]
             + med["  disc: direct-gather sample (prototype)"]
         )
@@ -638,6 +644,12 @@ def main() -> None:
     )
     parser.add_argument("--batch-size", type=int, default=128, help="SAC batch (paper: 1024)")
     parser.add_argument("--disc-batch-size", type=int, default=128, help="per head (paper: 1024)")
+    parser.add_argument(
+        "--disc-every",
+        type=int,
+        default=1,
+        help="reward.disc.every: agent updates per discriminator step (1: the paper's)",
+    )
     parser.add_argument("--hidden", type=int, default=256)
     parser.add_argument("--depth", type=int, default=3)
     parser.add_argument("--paper", action="store_true", help="batch 1024, disc batch 1024, 3x256")

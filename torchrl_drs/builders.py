@@ -277,8 +277,16 @@ class RewardLearning:
     optimizer: torch.optim.Optimizer
     early_stop: HeadEarlyStop
     batch_size: int  # success and failure states per head per step
+    every: int = 1  # agent updates per discriminator step (reward.disc.every)
     _warned: set[int] = field(default_factory=set)  # heads whose saturation was reported
     _guard: NonFiniteSkip = field(default_factory=lambda: NonFiniteSkip(("loss_discriminator",)))
+
+    def __post_init__(self) -> None:
+        if isinstance(self.every, bool) or not isinstance(self.every, int) or self.every < 1:
+            raise ValueError(
+                "RewardLearning: every (agent updates per discriminator step, reward.disc.every) "
+                f"must be a positive integer, got {self.every!r}."
+            )
 
     def route(self, batch: TensorDictBase) -> torch.Tensor:
         """Routes the batch's finished episodes into the stage buffers and counts their stages for early stop."""
@@ -427,6 +435,7 @@ def make_reward_learning(
             n_stages, threshold=dcfg.threshold, min_episodes=dcfg.min_episodes
         ),
         batch_size=int(dcfg.batch_size),
+        every=int(dcfg.get("every", 1)),
     )
 
 

@@ -279,6 +279,8 @@ def validate_config(cfg: DictConfig) -> None:
         )
     if formulation == "gail_stages":
         _check_gail(cfg)
+    if isinstance(reward.get("disc"), DictConfig):
+        _check_disc(reward.disc)
     if cfg.phase == "reuse" and formulation in LEARNED and not reward.get("checkpoint"):
         raise config_error(
             "reward.checkpoint",
@@ -307,6 +309,33 @@ def validate_config(cfg: DictConfig) -> None:
     if not _has_env_factory(cfg):  # else the family's own (registered) code builds the env
         require_project_target(
             "task.env._target_", cfg.task.env.get("_target_"), "torchrl_drs.envs.ManiSkillEnv"
+        )
+
+
+def _check_disc(disc: DictConfig) -> None:
+    """``reward.disc``: the discriminator's step sizes and schedule (the keys a config sets)."""
+    for key, fix in (
+        ("batch_size", "conf/reward/disc/default.yaml sets 1024 (the reference's default)."),
+        (
+            "every",
+            "1 (the default, the paper's) steps the discriminator after every agent update; "
+            "n steps it after every n-th (the reference's --disc-frequency).",
+        ),
+        ("min_episodes", "conf/reward/disc/default.yaml sets 20."),
+    ):
+        v = disc.get(key, 1)
+        if isinstance(v, bool) or not isinstance(v, int) or v <= 0:
+            raise config_error(f"reward.disc.{key}", v, "a positive integer", fix)
+    v = disc.get("lr", 1.0)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or v <= 0:
+        raise config_error("reward.disc.lr", v, "a positive number", "The paper's is 3e-4.")
+    v = disc.get("threshold", 0.5)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0 <= v <= 1:
+        raise config_error(
+            "reward.disc.threshold",
+            v,
+            "a share of episodes in [0, 1] (head early stop: a head stops once more pass its stage)",
+            "The reference's disc_th is 0.95; 1 never stops a head.",
         )
 
 

@@ -442,7 +442,8 @@ class GAILLearning:
     """What the learning phase adds to the loop for ``reward=gail_stages``; the same hooks as :class:`~torchrl_drs.builders.RewardLearning`.
 
     The trainer calls :meth:`route` with every collector batch, :meth:`step` after
-    every agent update (one discriminator step, as DrS takes one per update),
+    every ``every``-th agent update (one discriminator step; ``every=1``, the default,
+    steps after each update, as DrS does),
     :meth:`end_window` per logging window, and checkpoints
     :meth:`checkpoint_components`. The discriminator step is torchrl's
     :class:`~torchrl.objectives.GAILLoss` (binary cross-entropy, demos 1, agent 0;
@@ -473,7 +474,15 @@ class GAILLearning:
     loss: GAILLoss
     optimizer: torch.optim.Optimizer
     batch_size: int
+    every: int = 1  # agent updates per discriminator step (reward.disc.every)
     _guard: NonFiniteSkip = field(default_factory=lambda: NonFiniteSkip(("gail/loss",)))
+
+    def __post_init__(self) -> None:
+        if isinstance(self.every, bool) or not isinstance(self.every, int) or self.every < 1:
+            raise ValueError(
+                "GAILLearning: every (agent updates per discriminator step, reward.disc.every) "
+                f"must be a positive integer, got {self.every!r}."
+            )
 
     @classmethod
     def build(
@@ -482,12 +491,13 @@ class GAILLearning:
         buffers: AgentDemoBuffers,
         lr: float = 3e-4,
         batch_size: int = 1024,
+        every: int = 1,
     ) -> GAILLearning:
-        """GAILLoss over ``discriminator`` (sharing its parameters) and Adam at ``lr``."""
+        """GAILLoss over ``discriminator`` (sharing its parameters) and Adam at ``lr``; a step every ``every`` agent updates."""
         loss = GAILLoss(discriminator.probability_module(), reduction="mean")
         # GAILLoss holds the module's own Parameter objects: stepping them moves the reward
         optimizer = DirectAdam(discriminator.parameters(), lr=lr)  # fused, bitwise torch's
-        return cls(discriminator, buffers, loss, optimizer, int(batch_size))
+        return cls(discriminator, buffers, loss, optimizer, int(batch_size), int(every))
 
     def route(self, batch: TensorDictBase) -> None:
         """Stores the batch's next states as negatives."""
@@ -554,7 +564,7 @@ class GAILLearning:
 def make_gail_learning(
     cfg: DictConfig, discriminator: GAILDiscriminator, device: torch.device
 ) -> GAILLearning:
-    """:class:`GAILLearning` from ``reward.disc`` (``lr``, ``batch_size``, ``capacity``, ``demo_rows``).
+    """:class:`GAILLearning` from ``reward.disc`` (``lr``, ``batch_size``, ``every``, ``capacity``, ``demo_rows``).
 
     ``reward.disc.threshold`` and ``min_episodes`` (DrS's head early stop) are not used.
 
@@ -573,4 +583,10 @@ def make_gail_learning(
     buffers = AgentDemoBuffers(
         capacity, demo_capacity=int(dcfg.get("demo_rows") or 200_000), device=device
     )
-    return GAILLearning.build(discriminator, buffers, lr=dcfg.lr, batch_size=dcfg.batch_size)
+    return GAILLearning.build(
+        discriminator,
+        buffers,
+        lr=dcfg.lr,
+        batch_size=dcfg.batch_size,
+        every=int(dcfg.get("every", 1)),
+    )

@@ -219,6 +219,10 @@ def update_round(
 ) -> None:
     """One training round: ``n_updates`` agent updates, each followed by a discriminator step when learning.
 
+    With ``learning.every = n`` (``reward.disc.every``, the reference's ``--disc-frequency``)
+    only every ``n``-th update of the run is: updates ``n, 2n, ...``, counted in
+    ``state.updates`` across rounds and resumes.
+
     ``replay_buffer`` is the agent's buffer or, with ``algo.demo_ratio``, a
     :class:`~torchrl_drs.demo_replay.DemoMixedReplay` over it. Records in ``window``
     the sampled (training) reward of every update (the agent's rows; the demo rows'
@@ -265,7 +269,8 @@ def update_round(
             window.add("train/sampled_reward_demo", reward[-n_demo:].mean())
             reward = reward[:-n_demo]
         window.add("train/sampled_reward", reward.mean())
-        if learning is not None:
+        # the reference's --disc-frequency: a step after updates every, 2 * every, ... (1-based)
+        if learning is not None and state.updates % learning.every == 0:
             with timeit("disc_step"):
                 try:
                     learning.step(window.add)
