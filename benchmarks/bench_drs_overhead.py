@@ -285,6 +285,33 @@ def run_train(args: argparse.Namespace, tmp: Path) -> dict[str, list[dict[str, f
     return results
 
 
+def own_phases(
+    pairs: list[tuple[dict[str, float], dict[str, float]]],
+) -> tuple[list[float], list[float], list[float]]:
+    """Per (drs, sparse) repeat: ms DrS's own phases add, the drs/sparse they alone give, logging's extra ms.
+
+    The headline's spread is mostly the shared phases (the collector, the SAC update: the
+    same code on both sides, yet +-10-20% between runs on these machines). What DrS's own
+    code adds is read from its phases alone: the stage routing and the discriminator
+    step, and what the sample-time reward and the stored stage entry add to sampling and
+    extend; the ratio takes the shared phases as the sparse run's. The discriminator's
+    window diagnostics (logging) are returned apart: this script logs every round (or
+    every 2048 steps), a run every 10k steps or more.
+    """
+    own = [
+        d["ms/stage_routing"]
+        + d["ms/disc_step"]
+        + sum(d[f"ms/{k}"] - sp[f"ms/{k}"] for k in ("replay_sample", "replay_extend"))
+        for d, sp in pairs
+    ]
+    ratio = [
+        sp["round_s"] * 1e3 / (sp["round_s"] * 1e3 + o)
+        for (_, sp), o in zip(pairs, own, strict=True)
+    ]
+    log_ms = [d["ms/logging"] - sp["ms/logging"] for d, sp in pairs]
+    return own, ratio, log_ms
+
+
 def report_train(args: argparse.Namespace, results: dict[str, list[dict[str, float]]]) -> float:
     if args.preset == "sac_cpu":
         print(
@@ -342,6 +369,12 @@ def report_train(args: argparse.Namespace, results: dict[str, list[dict[str, flo
         print(
             "    (rest: the non-finite check, the policy-weight sync, the checkpoint-interval "
             "check, the progress bar)"
+        )
+        own, from_phases, log_ms = own_phases(pairs)
+        print(
+            f"  DrS's own phases add {_fmt(own, 1)} ms per {per} (and logging {_fmt(log_ms, 1)} "
+            f"ms, once per window): drs/sparse from them alone, the shared phases taken as the "
+            f"sparse run's = {_fmt(from_phases, 3)}"
         )
     med = statistics.median(steady)
     print(f"  -> drs/sparse = {med:.3f}: {'meets' if med >= 0.95 else 'MISSES'} the >= 0.95 goal")

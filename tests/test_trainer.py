@@ -132,3 +132,17 @@ def test_the_collector_budgets_are_whole_batches_without_warnings():
     finally:
         collector.shutdown()
         env.close()
+
+
+def test_the_overhead_benchmark_reads_drs_own_cost_from_its_phases():
+    bench = load_script("benchmarks", "bench_drs_overhead")
+    shared = {"ms/collect": 40.0, "ms/agent_update": 900.0, "ms/logging": 3.0}
+    sparse = {**shared, "ms/replay_sample": 50.0, "ms/replay_extend": 10.0, "round_s": 1.0}
+    sparse.update({"ms/stage_routing": 0.0, "ms/disc_step": 0.0})
+    drs = {**sparse, "ms/agent_update": 1200.0, "ms/logging": 7.0, "round_s": 1.5}
+    drs.update({"ms/replay_sample": 110.0, "ms/replay_extend": 12.0})
+    drs.update({"ms/stage_routing": 4.0, "ms/disc_step": 84.0})
+    own, ratio, log_ms = bench.own_phases([(drs, sparse)])
+    # routing 4 + disc 84 + sample 60 + extend 2; the slower SAC update (shared code) is not DrS's
+    assert own == [150.0] and log_ms == [4.0]
+    assert ratio == [1000.0 / 1150.0]
