@@ -10,7 +10,8 @@ from torchrl.data import Bounded
 from torchrl_drs.agents import SACAgent, make_agent
 
 
-def _batch(n: int = 64) -> TensorDict:
+def random_transitions(n: int = 64) -> TensorDict:
+    """``n`` random SAC transitions, 5 observation features and 2 actions (also used by test_disc_schedule)."""
     return TensorDict(
         observation=torch.randn(n, 5),
         action=torch.rand(n, 2) * 2 - 1,
@@ -39,7 +40,7 @@ def _fit(autocast: str | None, steps: int = 300) -> tuple[float, float, SACAgent
         5,
         Bounded(-1.0, 1.0, shape=(2,)),
     )
-    batch = _batch()
+    batch = random_transitions()
     first = float(agent.update(batch)["loss_qvalue"])
     for _ in range(steps):
         last = float(agent.update(batch)["loss_qvalue"])
@@ -116,9 +117,9 @@ def test_a_non_finite_sac_update_is_not_taken_on_the_cpu():
     """On the CPU the check is eager: the update raises before any step, nothing changes."""
     torch.manual_seed(0)
     agent = SACAgent(5, Bounded(-1.0, 1.0, shape=(2,)), hidden=16, depth=1)
-    agent.update(_batch())
+    agent.update(random_transitions())
     before = {k: v.clone() for k, v in agent.loss.state_dict().items()}
-    bad = _batch()
+    bad = random_transitions()
     bad["next", "reward"][3] = float("nan")
     with pytest.raises(
         FloatingPointError,
@@ -128,7 +129,7 @@ def test_a_non_finite_sac_update_is_not_taken_on_the_cpu():
     after = agent.loss.state_dict()
     assert all(torch.equal(before[k], after[k]) for k in before)  # targets included
     agent.check_finite()  # nothing pending
-    agent.update(_batch())
+    agent.update(random_transitions())
     assert not torch.equal(agent.loss.state_dict()["log_alpha"], before["log_alpha"])
 
 
@@ -139,10 +140,10 @@ def test_a_non_finite_sac_update_is_skipped_on_the_device_and_reported_by_check_
     torch.manual_seed(0)
     agent = SACAgent(5, Bounded(-1.0, 1.0, shape=(2,)), hidden=16, depth=1)
     agent._guard = NonFiniteSkip(agent._guard.names, eager=False)  # what a GPU run does
-    agent.update(_batch())
+    agent.update(random_transitions())
     agent.check_finite()  # finite so far
     before = {k: v.clone() for k, v in agent.loss.state_dict().items()}
-    bad = _batch()
+    bad = random_transitions()
     bad["next", "reward"][3] = float("nan")
     agent.update(bad)  # does not raise: nothing is read back here
     after = agent.loss.state_dict()
@@ -152,6 +153,6 @@ def test_a_non_finite_sac_update_is_skipped_on_the_device_and_reported_by_check_
     assert moved and all("target" in k for k in moved), moved
     with pytest.raises(FloatingPointError, match=r"SAC update: non-finite \['loss_qvalue'"):
         agent.check_finite()
-    agent.update(_batch())
+    agent.update(random_transitions())
     agent.check_finite()  # reported once; a finite update afterwards steps again
     assert not torch.equal(agent.loss.state_dict()["log_alpha"], before["log_alpha"])

@@ -7,6 +7,7 @@ import torch
 from hydra import compose, initialize_config_module
 from omegaconf import OmegaConf
 from tensordict import TensorDict
+from test_agents import random_transitions
 from torchrl.checkpoint import Checkpoint
 from torchrl.data import Bounded, LazyTensorStorage, ReplayBuffer
 
@@ -59,21 +60,7 @@ def _learning(every: int):
 
 def _replay() -> ReplayBuffer:
     rb = ReplayBuffer(storage=LazyTensorStorage(32), batch_size=8)
-    n = 32
-    rb.extend(
-        TensorDict(
-            observation=torch.randn(n, 3),
-            action=torch.rand(n, 2) * 2 - 1,
-            next=TensorDict(
-                observation=torch.randn(n, 3),
-                reward=torch.zeros(n, 1),
-                done=torch.zeros(n, 1, dtype=torch.bool),
-                terminated=torch.zeros(n, 1, dtype=torch.bool),
-                batch_size=[n],
-            ),
-            batch_size=[n],
-        )
-    )
+    rb.extend(random_transitions(32))
     return rb
 
 
@@ -88,7 +75,7 @@ def _disc_steps(learning) -> int:
 def test_update_round_steps_the_discriminator_after_updates_every_2every_of_the_run(every, rounds):
     torch.manual_seed(0)
     disc, learning = _learning(every)
-    agent = SACAgent(3, Bounded(-1.0, 1.0, shape=(2,)), hidden=8, depth=1)
+    agent = SACAgent(5, Bounded(-1.0, 1.0, shape=(2,)), hidden=8, depth=1)
     rb, state, window = _replay(), RunState(), LoggingWindow(1, ["success"])
     expected = 0
     for n in rounds:  # rounds of different sizes: the count runs across them
