@@ -39,7 +39,12 @@ from torchrl_drs.early_stop import HeadEarlyStop
 from torchrl_drs.envs.family import get_family
 from torchrl_drs.metrics import Evaluation
 from torchrl_drs.modules import StageDiscriminator
-from torchrl_drs.objectives import DiscriminatorLoss, NonFiniteSkip, discriminator_step
+from torchrl_drs.objectives import (
+    DiscriminatorLoss,
+    NonFiniteSkip,
+    check_disc_every,
+    discriminator_step,
+)
 from torchrl_drs.optim import DirectAdam
 from torchrl_drs.replay import FilledRowsCheckpointer, GatherStorage, replay_keys
 from torchrl_drs.reward import StageRewardTransform
@@ -282,11 +287,7 @@ class RewardLearning:
     _guard: NonFiniteSkip = field(default_factory=lambda: NonFiniteSkip(("loss_discriminator",)))
 
     def __post_init__(self) -> None:
-        if isinstance(self.every, bool) or not isinstance(self.every, int) or self.every < 1:
-            raise ValueError(
-                "RewardLearning: every (agent updates per discriminator step, reward.disc.every) "
-                f"must be a positive integer, got {self.every!r}."
-            )
+        check_disc_every("RewardLearning", self.every)
 
     def route(self, batch: TensorDictBase) -> torch.Tensor:
         """Routes the batch's finished episodes into the stage buffers and counts their stages for early stop."""
@@ -435,7 +436,7 @@ def make_reward_learning(
             n_stages, threshold=dcfg.threshold, min_episodes=dcfg.min_episodes
         ),
         batch_size=int(dcfg.batch_size),
-        every=int(dcfg.get("every", 1)),
+        every=dcfg.get("every", 1),  # checked, not truncated
     )
 
 

@@ -43,7 +43,7 @@ from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import RandomSampler
 from torchrl.objectives import GAILLoss
 
-from torchrl_drs.objectives import NonFiniteSkip
+from torchrl_drs.objectives import NonFiniteSkip, check_disc_every
 from torchrl_drs.optim import DirectAdam
 from torchrl_drs.reward import StageRewardTransform
 
@@ -478,11 +478,7 @@ class GAILLearning:
     _guard: NonFiniteSkip = field(default_factory=lambda: NonFiniteSkip(("gail/loss",)))
 
     def __post_init__(self) -> None:
-        if isinstance(self.every, bool) or not isinstance(self.every, int) or self.every < 1:
-            raise ValueError(
-                "GAILLearning: every (agent updates per discriminator step, reward.disc.every) "
-                f"must be a positive integer, got {self.every!r}."
-            )
+        check_disc_every("GAILLearning", self.every)
 
     @classmethod
     def build(
@@ -497,7 +493,7 @@ class GAILLearning:
         loss = GAILLoss(discriminator.probability_module(), reduction="mean")
         # GAILLoss holds the module's own Parameter objects: stepping them moves the reward
         optimizer = DirectAdam(discriminator.parameters(), lr=lr)  # fused, bitwise torch's
-        return cls(discriminator, buffers, loss, optimizer, int(batch_size), int(every))
+        return cls(discriminator, buffers, loss, optimizer, int(batch_size), every)
 
     def route(self, batch: TensorDictBase) -> None:
         """Stores the batch's next states as negatives."""
@@ -588,5 +584,5 @@ def make_gail_learning(
         buffers,
         lr=dcfg.lr,
         batch_size=dcfg.batch_size,
-        every=int(dcfg.get("every", 1)),
+        every=dcfg.get("every", 1),  # checked, not truncated
     )

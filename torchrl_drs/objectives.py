@@ -16,7 +16,7 @@ from torchrl_drs.modules import StageDiscriminator
 if TYPE_CHECKING:
     from torchrl_drs.buffers import StageBuffers
 
-__all__ = ["DiscriminatorLoss", "NonFiniteSkip", "discriminator_step"]
+__all__ = ["DiscriminatorLoss", "NonFiniteSkip", "check_disc_every", "discriminator_step"]
 
 
 class NonFiniteSkip:
@@ -227,6 +227,26 @@ class DiscriminatorLoss(LossModule):
                 "skipped_done": disc.done.clone(),
             },
             batch_size=[],
+        )
+
+
+def check_disc_every(owner: str, every: object) -> None:
+    """Refuses a discriminator schedule (``reward.disc.every``) that is not a positive integer.
+
+    The check of both learning phases (DrS's and GAIL's), which take a step after every
+    ``every``-th agent update.
+
+    Examples:
+        >>> check_disc_every("RewardLearning", 4)
+        >>> check_disc_every("RewardLearning", 0)
+        Traceback (most recent call last):
+        ...
+        ValueError: RewardLearning: every (agent updates per discriminator step, reward.disc.every) must be a positive integer, got 0.
+    """
+    if isinstance(every, bool) or not isinstance(every, int) or every < 1:
+        raise ValueError(
+            f"{owner}: every (agent updates per discriminator step, reward.disc.every) "
+            f"must be a positive integer, got {every!r}."
         )
 
 
