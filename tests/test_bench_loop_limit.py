@@ -3,25 +3,15 @@
 from __future__ import annotations
 
 import argparse
-import csv
-from pathlib import Path
 
 import pytest
 import torch
-from repo_scripts import load_script
+from repo_scripts import computed_rows, load_script
 
 
 @pytest.fixture(scope="module")
 def bench():
     return load_script("benchmarks", "bench_loop_limit")
-
-
-def _rows(path: Path) -> list[dict[str, str]]:
-    """metrics.csv without its timing columns (the rest is what the run computed)."""
-    with path.open() as f:
-        return [
-            {k: v for k, v in r.items() if not k.startswith("time/")} for r in csv.DictReader(f)
-        ]
 
 
 @pytest.mark.parametrize("lead", [False, True])
@@ -41,7 +31,9 @@ def test_interleaved_windows_pair_and_keep_each_loops_draws(bench, tmp_path, lea
     assert all(w["wall"] > 0 and w["agent_update"] > 0 for w in windows["ours"] + windows["hand"])
     # ours: the same run as train() alone (the hand loop's draws came from its own stream)
     train(bench.compose(args, demos), tmp_path / "alone")
-    assert _rows(tmp_path / "ours" / "metrics.csv") == _rows(tmp_path / "alone" / "metrics.csv")
+    assert computed_rows(tmp_path / "ours" / "metrics.csv") == computed_rows(
+        tmp_path / "alone" / "metrics.csv"
+    )
     # the hand loop: the same run as alone
     alone = bench.HandLoop(args, demos)
     alone.run(args.measure_from)

@@ -3,12 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import csv
-from pathlib import Path
 
 import pytest
 import torch
-from repo_scripts import load_script
+from repo_scripts import computed_rows, load_script
 from tensordict import TensorDict
 from torchrl.data import ReplayBuffer
 
@@ -19,14 +17,6 @@ from torchrl_drs.reward import stage_reward
 @pytest.fixture(scope="module")
 def bench():
     return load_script("benchmarks", "bench_replay_sample")
-
-
-def _rows(path: Path) -> list[dict[str, str]]:
-    """metrics.csv without its timing columns (the rest is what the run computed)."""
-    with path.open() as f:
-        return [
-            {k: v for k, v in r.items() if not k.startswith("time/")} for r in csv.DictReader(f)
-        ]
 
 
 def test_the_flat_sample_gathers_the_same_rows_and_reward(bench):
@@ -96,7 +86,9 @@ def test_instrumented_run_times_each_sample_and_is_the_run_alone(bench, tmp_path
     after = (ReplayBuffer.sample, RandomSampler.sample, StageRewardTransform._reward)
     assert after + (trainer.update_round,) == originals
     train(bll.compose(args, demos), tmp_path / "alone")
-    assert _rows(tmp_path / "timed" / "metrics.csv") == _rows(tmp_path / "alone" / "metrics.csv")
+    assert computed_rows(tmp_path / "timed" / "metrics.csv") == computed_rows(
+        tmp_path / "alone" / "metrics.csv"
+    )
 
 
 def test_the_script_prints_its_table_and_last_line(bench, monkeypatch, capsys):
