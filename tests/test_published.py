@@ -16,9 +16,12 @@ and an RL run turns those bits into different numbers. So ``rows`` are the rows 
 CPU kind the results were published on (``cpu_capability``, where recorded), and
 ``rows_by_cpu_capability`` may add the rows the same published command gives on
 another kind, each recomputed at the commit that published the check (``measured_at``
-in each) to show it is that code's output, not a later change's. The test compares
-against the rows of this machine's kind, and fails, naming the kinds it has, where it
-has none.
+in each) to show it is that code's output, not a later change's. A capability need not
+fix the rows (the published rows, whose CPU was not recorded, come out on neither an
+AVX2 nor an AVX512 machine of this project's), so a key may also name the CPU's vendor,
+family and model (``"AVX512 AuthenticAMD family 26 model 2"``); such a key
+wins over the capability alone. The test compares against the rows of this machine's
+kind, and fails, naming the kinds it has, where it has none.
 """
 
 from __future__ import annotations
@@ -71,12 +74,42 @@ def test_published_row_is_what_the_code_gives(check: Path, tmp_path: Path) -> No
     assert not diffs, f"{check} (measured at {measured_at}):\n" + "\n".join(diffs[:20])
 
 
+def _cpu_model() -> str | None:
+    """This CPU's vendor, family and model from ``/proc/cpuinfo`` (``None`` off Linux), e.g. ``AuthenticAMD family 26 model 2``."""
+    try:
+        text = Path("/proc/cpuinfo").read_text()
+    except OSError:
+        return None
+    fields: dict[str, str] = {}
+    for line in text.splitlines():
+        if not line.strip():
+            break  # the first processor's block
+        key, _, value = line.partition(":")
+        fields[key.strip()] = value.strip()
+    if not {"vendor_id", "cpu family", "model"} <= set(fields):
+        return None
+    return f"{fields['vendor_id']} family {fields['cpu family']} model {fields['model']}"
+
+
+def _cpu_kinds() -> list[str]:
+    """The keys of ``rows_by_cpu_capability`` that fit this CPU, the most specific first.
+
+    A capability alone (``"AVX2"``), or, where CPUs of one capability were seen to give
+    different rows, the capability with the CPU's vendor, family and model
+    (``"AVX512 AuthenticAMD family 26 model 2"``).
+    """
+    cap = torch.backends.cpu.get_cpu_capability()
+    model = _cpu_model()
+    return [f"{cap} {model}", cap] if model else [cap]
+
+
 def _rows_for_this_cpu(check: Path, stored: dict) -> tuple[dict, str]:
     """The stored rows of this CPU's kind, and where they were measured; fails where there are none."""
     cap = torch.backends.cpu.get_cpu_capability()
     extra = stored.get("rows_by_cpu_capability", {})
-    if cap in extra:
-        return extra[cap]["rows"], f"{extra[cap]['measured_at']}, on an {cap} CPU"
+    for kind in _cpu_kinds():
+        if kind in extra:
+            return extra[kind]["rows"], f"{extra[kind]['measured_at']}, on an {kind} CPU"
     published = stored.get("cpu_capability")
     if published is not None and published != cap:
         pytest.fail(
@@ -105,3 +138,16 @@ def test_rows_are_chosen_by_cpu_capability(tmp_path: Path) -> None:
     assert rows == {"a": 1} and where.endswith(f"rows for other kinds: ['NOT-{cap}']")
     with pytest.raises(pytest.fail.Exception, match="rows_by_cpu_capability"):
         _rows_for_this_cpu(check, {**stored, "cpu_capability": "NOT-" + cap})
+    # a key naming this CPU's model wins over its capability alone; another model's is passed over
+    kinds = _cpu_kinds()
+    assert kinds[-1] == cap
+    if len(kinds) == 2:
+        model = {kinds[0]: {"rows": {"a": 4}, "measured_at": "jkl"}}
+        rows, where = _rows_for_this_cpu(
+            check, {**stored, "rows_by_cpu_capability": {**mine, **model}}
+        )
+        assert rows == {"a": 4} and where == f"jkl, on an {kinds[0]} CPU"
+        another = {f"{cap} SomeVendor family 0 model 0": {"rows": {"a": 5}, "measured_at": "mno"}}
+        assert _rows_for_this_cpu(check, {**stored, "rows_by_cpu_capability": another})[0] == {
+            "a": 1
+        }
