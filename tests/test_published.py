@@ -10,18 +10,19 @@ CSV's printed precision. A failure means the code changed what the published com
 gives: re-measure and republish the results (and regenerate check.json), or find the
 unintended change.
 
-Float results differ in their last bits between CPUs whose vector instructions
-differ (torch's ``torch.backends.cpu.get_cpu_capability()``: ``AVX2``, ``AVX512``, ...),
-and an RL run turns those bits into different numbers. So ``rows`` are the rows of the
-CPU kind the results were published on (``cpu_capability``, where recorded), and
-``rows_by_cpu_capability`` may add the rows the same published command gives on
-another kind, each recomputed at the commit that published the check (``measured_at``
-in each) to show it is that code's output, not a later change's. A capability need not
-fix the rows (the published rows, whose CPU was not recorded, come out on neither an
-AVX2 nor an AVX512 machine of this project's), so a key may also name the CPU's vendor,
-family and model (``"AVX512 AuthenticAMD family 26 model 2"``); such a key
-wins over the capability alone. The test compares against the rows of this machine's
-kind, and fails, naming the kinds it has, where it has none.
+Float results can differ in their last bits between kinds of CPU (vector instructions,
+the math libraries' kernel choice), and an RL run turns those bits into different
+numbers. So ``rows`` are the rows of the CPU the results were published on
+(``cpu_capability``, where recorded), and ``rows_by_cpu_capability`` may add the rows the
+same published command gives on another kind, each recomputed at the commit that
+published the check (``measured_at`` in each) to show it is that code's output, not a
+later change's. A key is torch's capability (``torch.backends.cpu.get_cpu_capability()``:
+``AVX2``, ``AVX512``, ...) or, more narrowly, the capability with the CPU's vendor, family
+and model (``"AVX512 AuthenticAMD family 26 model 2"``), which wins over the capability
+alone: the published rows (CPU not recorded) come out on neither this project's AVX2
+nor its AVX-512 machine, and those two give identical rows to each other, so a
+capability alone is not known to fix the rows. The test compares against the rows of
+this machine's kind, and fails, naming the kinds it has, where it has none.
 """
 
 from __future__ import annotations
@@ -94,9 +95,9 @@ def _cpu_model() -> str | None:
 def _cpu_kinds() -> list[str]:
     """The keys of ``rows_by_cpu_capability`` that fit this CPU, the most specific first.
 
-    A capability alone (``"AVX2"``), or, where CPUs of one capability were seen to give
-    different rows, the capability with the CPU's vendor, family and model
-    (``"AVX512 AuthenticAMD family 26 model 2"``).
+    A capability alone (``"AVX2"``), or, narrower, the capability with the CPU's vendor,
+    family and model (``"AVX512 AuthenticAMD family 26 model 2"``): rows recomputed on one
+    CPU model then apply to that model only, not to every CPU of its capability.
     """
     cap = torch.backends.cpu.get_cpu_capability()
     model = _cpu_model()
