@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import os
+import platform
 import statistics
 import time
+
+import torch
 
 
 class OtherLoad:
@@ -43,3 +46,12 @@ def quartiles(values: list[float]) -> tuple[float, float]:
         return values[0], values[0]
     q = statistics.quantiles(values, n=4, method="inclusive")
     return q[0], q[2]
+
+
+def machine_line() -> str:
+    """The first line every script prints: CPU, cores, torch threads, ``OMP_NUM_THREADS`` and torch's version."""
+    return (
+        f"machine: {platform.processor() or platform.machine()}, os.cpu_count()={os.cpu_count()}, "
+        f"torch threads={torch.get_num_threads()}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
+        f"torch {torch.__version__}"
+    )

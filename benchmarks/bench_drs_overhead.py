@@ -81,15 +81,13 @@ from __future__ import annotations
 import argparse
 import csv
 import gc
-import os
-import platform
 import statistics
 import tempfile
 import time
 from pathlib import Path
 
 import torch
-from _timing import OtherLoad, quartiles
+from _timing import OtherLoad, machine_line, quartiles
 
 REWARDS = ("drs", "sparse")
 
@@ -726,11 +724,7 @@ def main() -> None:
     args.disc_hidden = 32  # conf/reward/drs.yaml
     torch.set_num_threads(args.threads)
 
-    print(
-        f"machine: {platform.processor() or platform.machine()}, os.cpu_count()={os.cpu_count()}, "
-        f"torch threads={torch.get_num_threads()}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
-        f"torch {torch.__version__}"
-    )
+    print(machine_line())
     sparse_round_s = None
     if not args.skip_train:
         with tempfile.TemporaryDirectory(prefix="bench_drs_") as tmp:

@@ -78,8 +78,6 @@ import argparse
 import csv
 import gc
 import math
-import os
-import platform
 import statistics
 import tempfile
 import time
@@ -87,7 +85,7 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
-from _timing import OtherLoad, quartiles
+from _timing import OtherLoad, machine_line, quartiles
 from torch import nn
 
 from torchrl_drs.metrics import PHASES
@@ -563,11 +561,7 @@ def main() -> None:
             f"({args.log_every}): every measured window is one pair"
         )
     torch.set_num_threads(1)
-    print(
-        f"machine: {platform.processor() or platform.machine()}, os.cpu_count()={os.cpu_count()}, "
-        f"torch threads={torch.get_num_threads()}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
-        f"torch {torch.__version__}"
-    )
+    print(machine_line())
     from torchrl_drs.envs.toy.point_pick_place import make_demos
 
     tmp_dir = tempfile.TemporaryDirectory(prefix="loop-limit-")  # removed at exit

@@ -36,8 +36,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import os
-import platform
 import statistics
 import tempfile
 import time
@@ -47,7 +45,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from _timing import OtherLoad, quartiles
+from _timing import OtherLoad, machine_line, quartiles
 from torchrl.data import ReplayBuffer
 
 #: (key, label) of the rows printed, ours' pieces then the flat sample's
@@ -234,11 +232,7 @@ def main() -> None:
         parser.error("--measure-from must be below --total-steps")
     args.ours_override = []
     torch.set_num_threads(1)
-    print(
-        f"machine: {platform.processor() or platform.machine()}, os.cpu_count()={os.cpu_count()}, "
-        f"torch threads={torch.get_num_threads()}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
-        f"torch {torch.__version__}"
-    )
+    print(machine_line())
     import bench_loop_limit
 
     from torchrl_drs.envs.toy.point_pick_place import make_demos

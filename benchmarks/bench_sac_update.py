@@ -71,15 +71,13 @@ import contextlib
 import functools
 import gc
 import math
-import os
-import platform
 import statistics
 import time
 from collections.abc import Callable
 
 import torch
 import torch.nn.functional as F
-from _timing import OtherLoad, quartiles
+from _timing import OtherLoad, machine_line, quartiles
 from torch import nn
 
 OBS_DIM, ACT_DIM = 44, 4  # PickCube-v1 state obs with the 2 stage indicators appended; 4-dim action
@@ -457,9 +455,7 @@ def main() -> None:
     names = ["ours", "plain", *levers]
 
     print(
-        f"machine: {platform.processor() or platform.machine()}, os.cpu_count()={os.cpu_count()}, "
-        f"torch threads={torch.get_num_threads()}, OMP_NUM_THREADS={os.environ.get('OMP_NUM_THREADS')}, "
-        f"torch {torch.__version__}, device {device}"
+        f"{machine_line()}, device {device}"
         + (f" ({torch.cuda.get_device_name(device)})" if device.type == "cuda" else "")
     )
     print(
