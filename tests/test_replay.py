@@ -200,3 +200,43 @@ def test_a_buffer_saved_with_every_key_takes_the_trimmed_transitions_after_a_res
     for key in keys:
         assert torch.equal(resumed[10:][key], new[key]), key
     agent.update(resumed.sample())  # the update finds what it reads in the old and new rows
+
+
+def test_gather_storage_gives_torchrls_rows_and_falls_back_on_other_entries():
+    """``GatherStorage.get`` of a 1-D index: torchrl's rows for every (nested) entry; else torchrl's get."""
+    from tensordict import NonTensorData
+
+    from torchrl_drs.replay import GatherStorage
+
+    g = torch.Generator().manual_seed(0)
+    rows = TensorDict(
+        observation=torch.randn(40, 3, generator=g),
+        action=torch.randint(0, 5, (40, 2), generator=g),
+        next=TensorDict(
+            observation=torch.randn(40, 3, generator=g),
+            done=torch.rand(40, 1, generator=g) < 0.5,
+            deep=TensorDict(x=torch.randn(40, 2, 2, generator=g), batch_size=[40]),
+            batch_size=[40],
+        ),
+        batch_size=[40],
+    )
+    ours, stock = GatherStorage(100), LazyTensorStorage(100)
+    for storage in (ours, stock):
+        storage.set(torch.arange(40), rows)
+    index = torch.randint(0, 40, (64,), generator=g)
+    got, want = ours.get(index), stock.get(index)
+    assert type(got) is TensorDict and got.batch_size == torch.Size([64])
+    assert set(got.keys(True, True)) == set(want.keys(True, True))
+    for key in want.keys(True, True):
+        assert torch.equal(got[key], want[key]) and got[key].dtype == want[key].dtype, key
+    with pytest.raises(IndexError):
+        ours.get(torch.tensor([40]))  # past the filled rows
+    # a non-tensor entry: torchrl's get, whose result this one equals
+    tagged = rows.clone()
+    tagged["tag"] = NonTensorData("demo", batch_size=[40])
+    ours, stock = GatherStorage(100), LazyTensorStorage(100)
+    for storage in (ours, stock):
+        storage.set(torch.arange(40), tagged)
+    got, want = ours.get(index), stock.get(index)
+    assert got["tag"] == want["tag"]
+    assert torch.equal(got["next", "deep", "x"], want["next", "deep", "x"])

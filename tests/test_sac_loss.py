@@ -49,32 +49,62 @@ def _agents(monkeypatch, seed: int, *args, **kwargs) -> tuple[SACAgent, SACAgent
     return ours, stock
 
 
+def _assert_same_step(ours: DirectSACLoss, stock: SACLoss, batch: TensorDict, seed: int) -> None:
+    """One forward and backward of each loss on ``batch``: the same losses, td_error and gradients, bitwise."""
+    outs, grads = [], []
+    for loss in (ours, stock):
+        loss.zero_grad(set_to_none=True)
+        torch.manual_seed(seed)
+        td = batch.clone()
+        out = loss(td)
+        (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
+        outs.append((out.detach(), td.get("td_error")))
+        grads.append({k: p.grad for k, p in loss.named_parameters()})
+    (a, a_err), (b, b_err) = outs
+    for key in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"):
+        assert torch.equal(a[key], b[key]), (key, a[key], b[key])
+    assert torch.equal(a_err, b_err)
+    assert grads[0].keys() == grads[1].keys()
+    for name, g in grads[0].items():
+        other = grads[1][name]
+        assert (g is None) == (other is None), name
+        assert g is None or torch.equal(g, other), name
+
+
 @pytest.mark.parametrize(("depth", "obs_dim", "act_dim"), [(1, 3, 1), (2, 12, 4), (3, 7, 2)])
 def test_losses_and_gradients_are_torchrls_bitwise(monkeypatch, depth, obs_dim, act_dim):
     spec = Bounded(-1.0, 1.0, shape=(act_dim,))
     agent, twin = _agents(monkeypatch, depth, obs_dim, spec, hidden=32, depth=depth)
     assert isinstance(agent.loss, DirectSACLoss) and agent.loss.direct_reason is None
-    stock = twin.loss
     for seed in range(3):
-        batch = _batch(64, obs_dim, act_dim, seed)
-        outs, grads = [], []
-        for loss in (agent.loss, stock):
-            loss.zero_grad(set_to_none=True)
-            torch.manual_seed(100 + seed)
-            td = batch.clone()
-            out = loss(td)
-            (out["loss_actor"] + out["loss_qvalue"] + out["loss_alpha"]).backward()
-            outs.append((out.detach(), td.get("td_error")))
-            grads.append({k: p.grad for k, p in loss.named_parameters()})
-        (a, a_err), (b, b_err) = outs
-        for key in ("loss_actor", "loss_qvalue", "loss_alpha", "alpha", "entropy"):
-            assert torch.equal(a[key], b[key]), (key, a[key], b[key])
-        assert torch.equal(a_err, b_err)
-        assert grads[0].keys() == grads[1].keys()
-        for name, g in grads[0].items():
-            other = grads[1][name]
-            assert (g is None) == (other is None), name
-            assert g is None or torch.equal(g, other), name
+        _assert_same_step(agent.loss, twin.loss, _batch(64, obs_dim, act_dim, seed), 100 + seed)
+
+
+def test_kept_parameter_lookups_follow_the_parameters(monkeypatch):
+    """The direct path keeps its parameter lookups across updates (``DirectSACLoss._cached``).
+
+    They must see new values loaded in place, a ``.to()`` of the loss (which replaces
+    every parameter's data) and a critic frozen then trained again (its slices must
+    then carry gradients again); each case is compared bitwise with torchrl's loss.
+    """
+    spec = Bounded(-1.0, 1.0, shape=(2,))
+    agent, twin = _agents(monkeypatch, 0, 5, spec, hidden=16, depth=2)
+    other, _ = _agents(monkeypatch, 1, 5, spec, hidden=16, depth=2)
+    ours, stock = agent.loss, twin.loss
+    _assert_same_step(ours, stock, _batch(16, 5, 2, 0), 0)  # the lookups are kept from here
+    for loss in (ours, stock):  # in place
+        loss.load_state_dict(other.loss.state_dict())
+    _assert_same_step(ours, stock, _batch(16, 5, 2, 1), 1)
+    for loss in (ours, stock):  # the critics frozen, then every parameter's data replaced
+        loss.qvalue_network_params.requires_grad_(False)
+        loss.double()
+    double = _batch(16, 5, 2, 2).apply(lambda x: x.double() if x.is_floating_point() else x)
+    _assert_same_step(ours, stock, double, 2)  # no critic gradients on either side
+    assert ours.qvalue_network_params.get(("module", "0", "weight")).dtype == torch.float64
+    for loss in (ours, stock):
+        loss.qvalue_network_params.requires_grad_(True)
+    _assert_same_step(ours, stock, double, 3)
+    assert ours.qvalue_network_params.get(("module", "0", "weight")).grad is not None
 
 
 @pytest.mark.parametrize("autocast", [None, "bf16"])
@@ -96,6 +126,36 @@ def test_a_training_run_is_torchrls_bitwise(monkeypatch, autocast):
     assert not torch.equal(
         agent.loss.state_dict()["log_alpha"], torch.zeros(())
     )  # it trained: alpha moved from its initial 1.0
+
+
+def test_soft_updates_follow_a_loss_moved_with_to(monkeypatch):
+    """ForeachSoftUpdate keeps its leaves (in the loss's cache); after ``.double()`` it moves the new ones, as torchrl's."""
+    spec = Bounded(-1.0, 1.0, shape=(2,))
+    agent, twin = _agents(monkeypatch, 0, 5, spec, hidden=16, depth=1)
+
+    def steps(seed: int) -> None:  # the critics moved in place, then a soft update on both sides
+        for a in (agent, twin):
+            g = torch.Generator().manual_seed(seed)
+            with torch.no_grad():
+                for p in a.loss.qvalue_network_params.values(True, True):
+                    p.add_(torch.randn(p.shape, generator=g).to(p.dtype))
+            a.target_updater.step()
+
+    def targets(a: SACAgent) -> dict:
+        return {k: v.clone() for k, v in a.loss.state_dict().items() if "target_qvalue" in k}
+
+    for seed in range(3):
+        steps(seed)
+    for a in (agent, twin):
+        a.loss.double()
+    before = targets(agent)
+    for seed in range(3, 6):
+        steps(seed)
+    after, stock = targets(agent), targets(twin)
+    assert all(v.dtype == torch.float64 for v in after.values())
+    assert all(not torch.equal(before[k], after[k]) for k in after), "the targets did not move"
+    for k in after:
+        assert torch.equal(after[k], stock[k]), k
 
 
 def test_other_configurations_fall_back_to_torchrls_forward():

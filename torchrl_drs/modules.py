@@ -289,7 +289,8 @@ class StageDiscriminator(nn.Module):
             >>> StageDiscriminator(3, 2).mark_trained(torch.tensor([True, False])).trained
             tensor([ True, False])
         """
-        self.trained |= heads.to(self.trained.device, torch.bool)
+        # in place, not `|=` (which re-assigns the buffer through nn.Module.__setattr__)
+        self.trained.bitwise_or_(heads.to(self.trained.device, torch.bool))
         return self
 
     def head_state_dict(self, k: int) -> dict[str, torch.Tensor]:

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from tensordict import TensorDict, is_tensor_collection
+from tensordict import TensorDict, TensorDictBase, is_tensor_collection
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.checkpointers import TensorStorageCheckpointer
@@ -102,11 +102,33 @@ class GatherStorage(LazyTensorStorage):
             and is_tensor_collection(storage)
             and index.device == storage.device
         ):
-            n = self._len_along_dim0
-            return storage.apply(
-                lambda x: x[:n].index_select(0, index), batch_size=[index.shape[0]]
-            )
+            rows = _gather_rows(storage, self._len_along_dim0, index)
+            if rows is not None:
+                return rows
         return super().get(index)
+
+
+def _gather_rows(td: TensorDictBase, n: int, index: torch.Tensor) -> TensorDict | None:
+    """``td[:n][index]`` for a 1-D index, built with the ``TensorDict`` constructor; ``None`` if not plain.
+
+    The same tensors as ``td.apply(lambda x: x[:n].index_select(0, index))``, which
+    spent ~25 us a sample (6 entries) in tensordict's generic apply machinery around
+    the gathers (measured against this constructor). Entries other than tensors and
+    plain nested ``TensorDict`` s (non-tensor data, tensorclasses, ...) give ``None``:
+    the caller takes torchrl's path.
+    """
+    out: dict[str, torch.Tensor | TensorDict] = {}
+    for key, value in td.items():
+        if type(value) is TensorDict:
+            value = _gather_rows(value, n, index)
+            if value is None:
+                return None
+        elif type(value) is torch.Tensor:
+            value = value[:n].index_select(0, index)
+        else:
+            return None
+        out[key] = value
+    return TensorDict(out, batch_size=[index.shape[0]], device=td.device)
 
 
 class FilledRowsCheckpointer(TensorStorageCheckpointer):

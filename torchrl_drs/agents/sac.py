@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 from typing import Any
 
 import torch
@@ -185,7 +186,13 @@ class SACAgent(nn.Module):
         skipped on the device, with no host read, and :meth:`check_finite` reports it; on
         the CPU (where the read is free) this raises :class:`FloatingPointError` at once.
         """
-        with torch.autocast(self._device_type, dtype=torch.bfloat16, enabled=self._autocast):
+        # torch.autocast(enabled=False) still costs ~5 us to enter and leave: only when on
+        autocast = (
+            torch.autocast(self._device_type, dtype=torch.bfloat16)
+            if self._autocast
+            else contextlib.nullcontext()
+        )
+        with autocast:
             out = self.loss(batch)
         losses = [out[k] for k in self._guard.names]
         total = losses[0] + losses[1] + losses[2]

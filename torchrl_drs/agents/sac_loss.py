@@ -68,7 +68,7 @@ class _SafeTanh(torch.autograd.Function):
     @staticmethod
     def backward(ctx, grad: torch.Tensor) -> torch.Tensor:  # type: ignore[override]
         (out,) = ctx.saved_tensors
-        return grad * (1 - out.pow(2))
+        return grad * torch.rsub(out.pow(2), 1)
 
 
 def _safe_tanh(x: torch.Tensor) -> torch.Tensor:
@@ -260,30 +260,61 @@ class DirectSACLoss(SACLoss):
             for layer in layers
         ]
 
+    def _cached(self, params: TensorDictBase, layers: list[_Layer], split: bool) -> list:
+        """:meth:`_weights` of ``params`` (``split``: one layer list per critic), looked up once.
+
+        Reading six leaves of a ``TensorDictParams`` costs ~22 us, and the direct forward
+        reads five parameter sets an update; the leaves are the same tensors from one
+        update to the next (optimisers and target updates write them in place). The
+        lookups are kept as torchrl keeps ``_cached_detached_qvalue_params``: under a
+        ``_cache`` name, which ``LossModule._apply`` (``.to()``, ``.double()``...) erases.
+        Per-critic slices are kept only for parameters without gradients (the targets,
+        the detached critics): a slice of a trained parameter is taken anew in each
+        update's graph.
+        """
+        cache = self.__dict__.setdefault("_cache_direct_weights", {})
+        hit = cache.get((id(params), split))
+        if hit is None or hit[0] is not params:  # not seen, or a new TensorDict at an old id
+            hit = cache[(id(params), split)] = [params, self._weights(params, layers), None]
+        if not split:
+            return hit[1]
+        if any(w.requires_grad for layer in hit[1] if isinstance(layer, tuple) for w in layer):
+            return self._split(hit[1])  # trained: sliced in this update's graph
+        if hit[2] is None:
+            hit[2] = self._split(hit[1])
+        return hit[2]
+
+    def _split(self, weights: list) -> list[list]:
+        """One layer list per critic: slice ``i`` of each stacked parameter."""
+        return [
+            [(lyr[0][i], lyr[1][i]) if isinstance(lyr, tuple) else lyr for lyr in weights]
+            for i in range(self.num_qvalue_nets)
+        ]
+
     def _critics(
         self, params: TensorDictBase, obs: torch.Tensor, action: torch.Tensor
     ) -> torch.Tensor:
         """Every critic's Q(obs, action), stacked: ``[num_qvalue_nets, *batch, 1]``."""
         x = torch.cat([obs, action], -1)  # as torchrl's MLP does with two inputs
-        weights = self._weights(params, self._critic_layers)
-        outs = []
-        for i in range(self.num_qvalue_nets):  # critic i: slice i of the stacked parameters
-            layers = [(lyr[0][i], lyr[1][i]) if isinstance(lyr, tuple) else lyr for lyr in weights]
-            outs.append(_run_mlp(x, layers))
-        return torch.stack(outs)
+        per_critic = self._cached(params, self._critic_layers, split=True)
+        return torch.stack([_run_mlp(x, layers) for layers in per_critic])
 
     def _rsample(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """An action and its log-probability, as ``TanhNormal.rsample_and_log_prob`` computes them."""
         loc, scale = self._actor_head(
-            _run_mlp(obs, self._weights(self.actor_network_params, self._actor_layers))
+            _run_mlp(obs, self._cached(self.actor_network_params, self._actor_layers, split=False))
         )
         # torch.distributions.Normal.rsample: loc + eps * scale, eps from normal_()
         eps = torch.empty(loc.shape, dtype=loc.dtype, device=loc.device).normal_()
         preimage = loc + eps * scale
         action = _safe_tanh(preimage)  # torchrl's SafeTanhTransform (safetanh_noeps)
         # Independent(Normal).log_prob(preimage) - TanhTransform.log_abs_det_jacobian, summed
-        log_prob = (-((preimage - loc) ** 2) / (2 * scale**2) - scale.log() - _LOG_SQRT_2PI).sum(-1)
-        log_det = 2.0 * (_LOG_2 - preimage - F.softplus(-2.0 * preimage))
+        # the same kernels as torch's and torchrl's expressions; written as methods because
+        # Tensor.__pow__ / __rsub__ are Python wrappers (~1 us each, ten calls an update)
+        log_prob = (
+            (preimage - loc).pow(2).neg() / scale.pow(2).mul(2) - scale.log() - _LOG_SQRT_2PI
+        ).sum(-1)
+        log_det = (torch.rsub(preimage, _LOG_2) - F.softplus(preimage.mul(-2.0))).mul(2.0)
         return action, log_prob - log_det.sum(-1)
 
     def forward(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:

@@ -17,8 +17,8 @@ class ForeachSoftUpdate(SoftUpdate):
     the parent's ``step`` (a ``.data`` TensorDict, a ``requires_grad`` scan and a lerp
     per parameter group): 33 us instead of 79 us a step at ``algo=sac_cpu``'s sizes
     (measured on this project's CPU machines), once per SAC update. The leaves are
-    looked up on every call, as the parent does, so a loss moved with ``.to()`` or
-    restored from a checkpoint is followed.
+    looked up once and kept in the loss's cache, which ``.to()`` of the loss erases, so
+    a loss moved with ``.to()`` or restored from a checkpoint is followed.
 
     Examples:
         >>> import torch
@@ -41,6 +41,24 @@ class ForeachSoftUpdate(SoftUpdate):
             )
         for name in self._target_names:  # as the parent: the loss's target accessors
             getattr(self.loss_module, name)
+        sources, targets = self._leaves()
+        if any(t.requires_grad for t in targets):
+            raise RuntimeError("the target parameter is part of a graph.")
+        with torch.no_grad():  # the parameters themselves: their .data would be 2x12 new tensors
+            torch._foreach_lerp_(targets, sources, 1 - self.eps)
+
+    def _leaves(self) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """The source and target leaves, in pairs; looked up once and kept in the loss's cache.
+
+        Kept under a ``_cache`` name in the loss module's ``__dict__``, as torchrl keeps
+        its cached parameters, so ``LossModule._apply`` (``.to()``, ``.double()``...,
+        which replace the targets' tensors) erases them and the next step looks them up
+        again; in-place writes (optimisers, ``load_state_dict``) keep the same leaves.
+        """
+        cache = self.loss_module.__dict__
+        kept = cache.get("_cache_soft_update_leaves")
+        if kept is not None and kept[0] is self:
+            return kept[1], kept[2]
         sources: list[torch.Tensor] = []
         targets: list[torch.Tensor] = []
         for key, params in self._sources.items():
@@ -50,8 +68,7 @@ class ForeachSoftUpdate(SoftUpdate):
             else:
                 pairs = [(params, target)]
             for source, t in pairs:
-                if t.requires_grad:
-                    raise RuntimeError("the target parameter is part of a graph.")
-                sources.append(source.data)
-                targets.append(t.data)
-        torch._foreach_lerp_(targets, sources, 1 - self.eps)
+                sources.append(source)
+                targets.append(t)
+        cache["_cache_soft_update_leaves"] = (self, sources, targets)
+        return sources, targets
