@@ -240,3 +240,25 @@ def test_gather_storage_gives_torchrls_rows_and_falls_back_on_other_entries():
     got, want = ours.get(index), stock.get(index)
     assert got["tag"] == want["tag"]
     assert torch.equal(got["next", "deep", "x"], want["next", "deep", "x"])
+
+
+def test_gather_storage_draws_torchrls_rows():
+    """A replay buffer over ``GatherStorage`` samples the rows torchrl's storage does (global seed, own generator)."""
+    from torchrl_drs.replay import GatherStorage
+
+    data = _rows(300)
+    for generator in (None, 7):
+        buffers = []
+        for storage in (GatherStorage(1000), LazyTensorStorage(1000)):
+            rb = ReplayBuffer(storage=storage, batch_size=64)
+            if generator is not None:
+                rb.set_rng(torch.Generator().manual_seed(generator))
+            rb.extend(data)
+            buffers.append(rb)
+        torch.manual_seed(3)
+        ours = [buffers[0].sample() for _ in range(5)]
+        torch.manual_seed(3)
+        stock = [buffers[1].sample() for _ in range(5)]
+        for a, b in zip(ours, stock, strict=True):
+            assert torch.equal(a["observation"], b["observation"])
+        assert not torch.equal(ours[0]["observation"], ours[1]["observation"])  # new draws

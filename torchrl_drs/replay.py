@@ -92,6 +92,21 @@ class GatherStorage(LazyTensorStorage):
         IndexError: index out of range in self
     """
 
+    def _rand_given_ndim(self, batch_size: int) -> Any:
+        """The sampler's index draw: torchrl's ``torch.randint`` over the filled rows, called directly.
+
+        torchrl wraps this draw in ``torch.compiler.disable`` (against recompiles when the
+        sampling is compiled); outside ``torch.compile`` that wrapper only costs, ~30 us
+        of a ~40 us draw of 256 rows (measured, ``benchmarks/bench_replay_sample.py``).
+        The same call on the same generator, so the same rows; multi-dimensional
+        storages and compiled code take torchrl's.
+        """
+        if self.ndim != 1 or torch.compiler.is_compiling():
+            return super()._rand_given_ndim(batch_size)
+        return torch.randint(
+            0, len(self), (batch_size,), generator=self._rng, device=getattr(self, "device", None)
+        )
+
     def get(self, index: Any) -> Any:
         storage = self._storage
         if (

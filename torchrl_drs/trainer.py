@@ -200,8 +200,10 @@ def store_batch(
     agent.set_env_steps(state.step)
     with timeit("replay_extend"):
         keys = replay_keys(getattr(agent, "loss", None), replay_buffer)
-        rows = batch.reshape(-1)
-        replay_buffer.extend(rows if keys is None else rows.select(*keys, strict=False))
+        # select, then flatten: a collector batch carries ~4x the entries stored (the
+        # point task's: 129 us to reshape all of them, 35 us to select and reshape)
+        rows = batch if keys is None else batch.select(*keys, strict=False)
+        replay_buffer.extend(rows.reshape(-1))
     with timeit("logging"):  # the env's own reward (a learned one is applied at sample time)
         window.episodes.update(batch)
     if learning is not None:
