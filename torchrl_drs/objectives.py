@@ -216,14 +216,14 @@ class DiscriminatorLoss(LossModule):
         active = active.to(logits_s.device)
         # BCE with logits over the concatenated success (1) / failure (0) batch.
         per_head = 0.5 * (F.softplus(-logits_s).mean(-1) + F.softplus(logits_f).mean(-1))
-        loss = (per_head * active).sum()
+        per_head = per_head * active
         with torch.no_grad():
             acc = 0.5 * ((logits_s > 0).float().mean(-1) + (logits_f < 0).float().mean(-1))
             acc = torch.where(active, acc, torch.full_like(acc, float("nan")))
         return TensorDict(
             {
-                "loss_discriminator": loss,
-                "loss_per_head": (per_head * active).detach(),
+                "loss_discriminator": per_head.sum(),
+                "loss_per_head": per_head.detach(),
                 "accuracy_per_head": acc,
                 "active_heads": active,
                 "skipped_no_data": ~has_data.to(active.device),

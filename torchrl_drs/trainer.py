@@ -547,6 +547,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume_path: Path | None) -> dict[str
     # would cost ~0.3 ms a round for nothing (measured on the point task's loop)
     sync_weights = collector.policy is not agent.policy
     n_updates, log_every = updates_per_round(cfg), int(cfg.get("log_every", 10_000))
+    learning_starts = int(cfg.algo.collector.learning_starts)  # read once: ~40 us a read
     window = LoggingWindow(cfg.algo.collector.num_envs, stage_names(cfg), state.step)
     bar, last, noted = _progress_bar(cfg, state), {}, False
 
@@ -554,7 +555,7 @@ def _train(cfg: DictConfig, run_dir: Path, resume_path: Path | None) -> dict[str
         with _sigterm_flag() as sigterm:
             for batch in timed("collect", collector) if state.step < cfg.total_steps else ():
                 store_batch(batch, state, agent, replay_buffer, window, learning)
-                if state.step >= cfg.algo.collector.learning_starts:
+                if state.step >= learning_starts:
                     update_round(agent, sampling, n_updates, state, window, learning)
                 if sync_weights:
                     collector.update_policy_weights_()
