@@ -74,8 +74,10 @@ class GatherStorage(LazyTensorStorage):
     ``index_select``: the same rows (an index past the filled rows still raises; a
     negative one, which torchrl's would count from the end, raises too; samplers give
     neither), 41 us instead of 63 us for 6 entries x 256 rows on these CPUs (measured,
-    once per SAC update). Any other index (ints, slices, masks, ...) takes torchrl's
-    ``get``.
+    once per SAC update), and builds the sample with the ``TensorDict`` constructor
+    rather than ``apply`` (56 against 82 us for 7 entries). Any other index (ints,
+    slices, masks, ...) takes torchrl's ``get``. The sampler's index draw is torchrl's
+    ``torch.randint`` called directly (:meth:`_rand_given_ndim`).
 
     Examples:
         >>> import torch
