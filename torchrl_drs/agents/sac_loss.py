@@ -264,13 +264,13 @@ class DirectSACLoss(SACLoss):
         """:meth:`_weights` of ``params`` (``split``: one layer list per critic), looked up once.
 
         Reading six leaves of a ``TensorDictParams`` costs ~22 us, and the direct forward
-        reads five parameter sets an update; the leaves are the same tensors from one
-        update to the next (optimisers and target updates write them in place). The
-        lookups are kept as torchrl keeps ``_cached_detached_qvalue_params``: under a
-        ``_cache`` name, which ``LossModule._apply`` (``.to()``, ``.double()``...) erases.
-        Per-critic slices are kept only for parameters without gradients (the targets,
-        the detached critics): a slice of a trained parameter is taken anew in each
-        update's graph.
+        reads parameters five times an update (the actor's twice, three critic sets);
+        the leaves are the same tensors from one update to the next (optimisers and
+        target updates write them in place). The lookups are kept as torchrl keeps
+        ``_cached_detached_qvalue_params``: under a ``_cache`` name, which
+        ``LossModule._apply`` (``.to()``, ``.double()``...) erases. Per-critic slices
+        are kept only for parameters without gradients (the targets, the detached
+        critics): a slice of a trained parameter is taken anew in each update's graph.
         """
         cache = self.__dict__.setdefault("_cache_direct_weights", {})
         hit = cache.get((id(params), split))

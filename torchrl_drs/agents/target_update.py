@@ -18,7 +18,8 @@ class ForeachSoftUpdate(SoftUpdate):
     per parameter group): 33 us instead of 79 us a step at ``algo=sac_cpu``'s sizes
     (measured on this project's CPU machines), once per SAC update. The leaves are
     looked up once and kept in the loss's cache, which ``.to()`` of the loss erases, so
-    a loss moved with ``.to()`` or restored from a checkpoint is followed.
+    a loss moved with ``.to()`` or restored from a checkpoint is followed (22 us a step
+    with them kept, against 36-44 us looked up at every step, measured side by side).
 
     Examples:
         >>> import torch
@@ -51,9 +52,9 @@ class ForeachSoftUpdate(SoftUpdate):
         """The source and target leaves, in pairs; looked up once and kept in the loss's cache.
 
         Kept under a ``_cache`` name in the loss module's ``__dict__``, as torchrl keeps
-        its cached parameters, so ``LossModule._apply`` (``.to()``, ``.double()``...,
-        which replace the targets' tensors) erases them and the next step looks them up
-        again; in-place writes (optimisers, ``load_state_dict``) keep the same leaves.
+        its cached parameters, so ``LossModule._apply`` (``.to()``, ``.double()``..., which
+        may replace the leaves) erases them and the next step looks them up again;
+        in-place writes (optimisers, ``load_state_dict``) keep the same leaves.
         """
         cache = self.loss_module.__dict__
         kept = cache.get("_cache_soft_update_leaves")
