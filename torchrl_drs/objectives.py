@@ -296,5 +296,5 @@ def discriminator_step(
     stepped = out["active_heads"]  # only heads that took this step (none if it was skipped)
     if skippable:
         stepped = stepped & torch.isfinite(out["loss_discriminator"].detach())
-    loss.discriminator.mark_trained(stepped)
+    disc.mark_trained(stepped)
     return out
