@@ -98,10 +98,10 @@ class GatherStorage(LazyTensorStorage):
         """The sampler's index draw: torchrl's ``torch.randint`` over the filled rows, called directly.
 
         torchrl wraps this draw in ``torch.compiler.disable`` (against recompiles when the
-        sampling is compiled); outside ``torch.compile`` that wrapper only costs, ~30 us
-        of a ~40 us draw of 256 rows (measured, ``benchmarks/bench_replay_sample.py``).
-        The same call on the same generator, so the same rows; multi-dimensional
-        storages and compiled code take torchrl's.
+        sampling is compiled); outside ``torch.compile`` that wrapper only costs time,
+        ~5 us a call (a cProfile of ``rb.sample()``; the draw itself, a ``randint`` of 256
+        rows, ~3 us). The same call on the same generator, so the same rows;
+        multi-dimensional storages and compiled code take torchrl's.
         """
         if self.ndim != 1 or torch.compiler.is_compiling():
             return super()._rand_given_ndim(batch_size)
