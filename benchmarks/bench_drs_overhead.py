@@ -57,7 +57,10 @@ the ratio with a direct-gather prototype of ``StageBuffers.sample`` (one
 file and not used by the trainer. (``StageBuffers.sample`` itself now draws one
 ``randint`` per head and pool, the draws of ``sample_success`` / ``sample_failure``,
 gathered from the storages' observation column and joined in one concatenation;
-it measured faster than the prototype.)
+it measured faster than the prototype.) ``--compile-disc`` adds the discriminator's
+loss+backward+Adam with the loss's arithmetic under ``torch.compile``
+(:func:`compiled_disc_step`) and the ratio it would predict: the ceiling of that lever,
+which the trainer does not use (it changes the last bits of the numerics).
 
 ``--preset sac_cpu`` runs part 1 on the point pick-and-place task with ``algo=sac_cpu``
 as configured (128 envs, UTD 1/16, 2x128, batch 256; discriminator batch 256, 100
@@ -72,6 +75,7 @@ Usage (defaults: about 3-4 min on 2 cores, 6 train() runs)::
     OMP_NUM_THREADS=1 python benchmarks/bench_drs_overhead.py --paper --repeats 2   # batch 1024, disc batch 1024, ~6 min
     OMP_NUM_THREADS=1 python benchmarks/bench_drs_overhead.py --skip-train   # micro only, ~30 s
     OMP_NUM_THREADS=1 python benchmarks/bench_drs_overhead.py --preset sac_cpu   # the CPU config, ~4 min
+    OMP_NUM_THREADS=1 python benchmarks/bench_drs_overhead.py --preset sac_cpu --skip-train --compile-disc
 
 This is a script, not a test: it asserts nothing about speed.
 """
@@ -495,6 +499,16 @@ def build_micro(args: argparse.Namespace, obs_dim: int, n_stages: int):
         d["loss_discriminator"].backward()
         learning.optimizer.step()
 
+    pieces = {}
+    if args.compile_disc:
+        compiled_step = compiled_disc_step(
+            learning.discriminator, learning.optimizer, fixed_disc_batch
+        )
+        t0 = time.perf_counter()
+        compiled_step()  # the first call compiles
+        print(f"  (--compile-disc: torch.compile took {time.perf_counter() - t0:.1f} s)")
+        pieces["  disc: loss+backward+Adam, compiled"] = compiled_step
+
     # one training round's collector batch [num_envs, train_every / num_envs]
     t_env = args.train_every // args.num_envs
     ext_sb = StageBuffers(n_stages, capacity=1_000_000)
@@ -521,8 +535,53 @@ def build_micro(args: argparse.Namespace, obs_dim: int, n_stages: int):
         "  disc: direct-gather sample (prototype)": lambda: direct_gather_sample(
             stage_buffers, args.disc_batch_size
         ),
+        **pieces,
         "StageBuffers.extend (1 round)": lambda: ext_sb.extend(round_td),
     }
+
+
+def compiled_disc_step(disc, optimizer, batch):
+    """``--compile-disc``: the loss's arithmetic under ``torch.compile``, then its backward and Adam.
+
+    What a compiled discriminator step could cost at best: the same ops as
+    ``DiscriminatorLoss.forward`` (both sides' logits, the masked per-head BCE; the
+    accuracies and the output TensorDict left out) in one compiled graph, forward and
+    backward fused by inductor, on the same stacked per-head weights and the trainer's
+    Adam. Float reassociation makes it differ from the eager step in the last bits, so
+    this is a timing of a lever, not something the trainer runs. Its first call compiles;
+    the step returns its loss (``tests/test_bench_drs_overhead.py`` compares it with
+    ``DiscriminatorLoss``'s).
+
+    Examples:
+        >>> step = compiled_disc_step(disc, optimizer, stage_buffers.sample(256))  # doctest: +SKIP
+        >>> loss = step()  # doctest: +SKIP
+    """
+    import torch.nn.functional as F
+
+    success = batch["success", "observation"]
+    failure = batch["failure", "observation"]
+    active = batch["has_data"].any(-1) & ~disc.done_host()
+
+    def core(success, failure, w1, b1, w2, b2, active):  # DiscriminatorLoss.forward's ops
+        def logits(x):
+            h = torch.sigmoid(torch.baddbmm(b1.unsqueeze(1), x, w1.transpose(1, 2)))
+            return torch.baddbmm(b2.unsqueeze(1), h, w2.transpose(1, 2)).squeeze(-1)
+
+        per_head = 0.5 * (
+            F.softplus(-logits(success)).mean(-1) + F.softplus(logits(failure)).mean(-1)
+        )
+        return (per_head * active).sum()
+
+    compiled = torch.compile(core, dynamic=False)
+
+    def step():
+        loss = compiled(success, failure, *disc.stacked(active), active)
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        return loss.detach()
+
+    return step
 
 
 def direct_gather_sample(stage_buffers, n: int):
@@ -643,6 +702,15 @@ def run_micro(args: argparse.Namespace, sparse_round_s: float | None) -> None:
     print(
         f"  with the direct-gather stage sampling (prototype above) it would add {fast_ms:.1f} ms"
     )
+    compiled = med.get("  disc: loss+backward+Adam, compiled")
+    compiled_ms = None
+    if compiled is not None:  # the step with its loss+backward+Adam compiled
+        compiled_ms = extra_ms - disc_steps * (
+            med["  disc: loss+backward+Adam, fixed batch"] - compiled
+        )
+        print(
+            f"  with the compiled loss+backward+Adam (--compile-disc) it would add {compiled_ms:.1f} ms"
+        )
     if sparse_round_s:
         pred = sparse_round_s / (sparse_round_s + extra_ms / 1e3)
         pred_fast = sparse_round_s / (sparse_round_s + fast_ms / 1e3)
@@ -650,6 +718,9 @@ def run_micro(args: argparse.Namespace, sparse_round_s: float | None) -> None:
             f"  with part 1's sparse round of {sparse_round_s * 1e3:.0f} ms (wall), that predicts "
             f"drs/sparse = {pred:.3f} now, {pred_fast:.3f} with direct-gather sampling"
         )
+        if compiled_ms is not None:
+            pred_c = sparse_round_s / (sparse_round_s + compiled_ms / 1e3)
+            print(f"  and {pred_c:.3f} with the compiled loss+backward+Adam")
 
 
 def main() -> None:
@@ -710,6 +781,12 @@ def main() -> None:
         help="SAC updates per block (x5 for the small pieces)",
     )
     parser.add_argument("--micro-buffer", type=int, default=20_000)
+    parser.add_argument(
+        "--compile-disc",
+        action="store_true",
+        help="part 2 also times the discriminator's loss+backward+Adam with the loss's "
+        "arithmetic under torch.compile (a lever's ceiling; the trainer runs it eagerly)",
+    )
     args = parser.parse_args()
     if args.paper:
         args.batch_size, args.disc_batch_size, args.hidden, args.depth = 1024, 1024, 256, 3
