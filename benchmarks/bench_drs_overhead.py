@@ -58,9 +58,10 @@ file and not used by the trainer. (``StageBuffers.sample`` itself now draws one
 ``randint`` per head and pool, the draws of ``sample_success`` / ``sample_failure``,
 gathered from the storages' observation column and joined in one concatenation;
 it measured faster than the prototype.) ``--compile-disc`` adds the discriminator's
-loss+backward+Adam with the loss's arithmetic under ``torch.compile``
-(:func:`compiled_disc_step`) and the ratio it would predict: the ceiling of that lever,
-which the trainer does not use (it changes the last bits of the numerics).
+loss+backward+Adam with only the loss's own ops (no accuracies, no output TensorDict),
+eagerly and under ``torch.compile`` (:func:`compiled_disc_step`), and the ratio the
+compiled one would predict: the ceiling of that lever, which the trainer does not use
+(it changes the last bits of the numerics).
 
 ``--preset sac_cpu`` runs part 1 on the point pick-and-place task with ``algo=sac_cpu``
 as configured (128 envs, UTD 1/16, 2x128, batch 256; discriminator batch 256, 100
@@ -88,10 +89,21 @@ import gc
 import statistics
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import torch
 from _timing import OtherLoad, machine_line, quartiles
+
+if TYPE_CHECKING:
+    from tensordict import TensorDictBase
+
+    from torchrl_drs.modules import StageDiscriminator
+
+#: part 2's rows of --compile-disc: the loss's own ops (no accuracies, no TensorDict), eager and compiled
+BARE_DISC = "  disc: bare loss+backward+Adam, eager"
+COMPILED_DISC = "  disc: bare loss+backward+Adam, compiled"
 
 REWARDS = ("drs", "sparse")
 
@@ -501,13 +513,13 @@ def build_micro(args: argparse.Namespace, obs_dim: int, n_stages: int):
 
     pieces = {}
     if args.compile_disc:
-        compiled_step = compiled_disc_step(
-            learning.discriminator, learning.optimizer, fixed_disc_batch
-        )
+        disc_args = (learning.discriminator, learning.optimizer, fixed_disc_batch)
+        compiled_step = compiled_disc_step(*disc_args)
         t0 = time.perf_counter()
         compiled_step()  # the first call compiles
         print(f"  (--compile-disc: torch.compile took {time.perf_counter() - t0:.1f} s)")
-        pieces["  disc: loss+backward+Adam, compiled"] = compiled_step
+        pieces[BARE_DISC] = compiled_disc_step(*disc_args, compile=False)
+        pieces[COMPILED_DISC] = compiled_step
 
     # one training round's collector batch [num_envs, train_every / num_envs]
     t_env = args.train_every // args.num_envs
@@ -540,7 +552,12 @@ def build_micro(args: argparse.Namespace, obs_dim: int, n_stages: int):
     }
 
 
-def compiled_disc_step(disc, optimizer, batch):
+def compiled_disc_step(
+    disc: StageDiscriminator,
+    optimizer: torch.optim.Optimizer,
+    batch: TensorDictBase,
+    compile: bool = True,
+) -> Callable[[], torch.Tensor]:
     """``--compile-disc``: the loss's arithmetic under ``torch.compile``, then its backward and Adam.
 
     What a compiled discriminator step could cost at best: the same ops as
@@ -550,7 +567,8 @@ def compiled_disc_step(disc, optimizer, batch):
     Adam. Float reassociation makes it differ from the eager step in the last bits, so
     this is a timing of a lever, not something the trainer runs. Its first call compiles;
     the step returns its loss (``tests/test_bench_drs_overhead.py`` compares it with
-    ``DiscriminatorLoss``'s).
+    ``DiscriminatorLoss``'s). ``compile=False``: the same ops eagerly, which separates
+    what compiling gains from what leaving the accuracies and the TensorDict out does.
 
     Examples:
         >>> step = compiled_disc_step(disc, optimizer, stage_buffers.sample(256))  # doctest: +SKIP
@@ -572,7 +590,7 @@ def compiled_disc_step(disc, optimizer, batch):
         )
         return (per_head * active).sum()
 
-    compiled = torch.compile(core, dynamic=False)
+    compiled = torch.compile(core, dynamic=False) if compile else core
 
     def step():
         loss = compiled(success, failure, *disc.stacked(active), active)
@@ -702,7 +720,7 @@ def run_micro(args: argparse.Namespace, sparse_round_s: float | None) -> None:
     print(
         f"  with the direct-gather stage sampling (prototype above) it would add {fast_ms:.1f} ms"
     )
-    compiled = med.get("  disc: loss+backward+Adam, compiled")
+    compiled = med.get(COMPILED_DISC)
     compiled_ms = None
     if compiled is not None:  # the step with its loss+backward+Adam compiled
         compiled_ms = extra_ms - disc_steps * (
