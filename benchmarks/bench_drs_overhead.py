@@ -581,9 +581,8 @@ def compiled_disc_step(
     active = batch["has_data"].any(-1) & ~disc.done_host()
 
     def core(success, failure, w1, b1, w2, b2, active):  # DiscriminatorLoss.forward's ops
-        def logits(x):
-            h = torch.sigmoid(torch.baddbmm(b1.unsqueeze(1), x, w1.transpose(1, 2)))
-            return torch.baddbmm(b2.unsqueeze(1), h, w2.transpose(1, 2)).squeeze(-1)
+        def logits(x):  # the library's own per-head pass, traced
+            return disc.logits_per_head(x, weights=(w1, b1, w2, b2))
 
         per_head = 0.5 * (
             F.softplus(-logits(success)).mean(-1) + F.softplus(logits(failure)).mean(-1)
